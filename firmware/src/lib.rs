@@ -1,1 +1,4 @@
 //! sagscope firmware.
+
+pub mod frame;
+pub mod segment;
