@@ -93,7 +93,11 @@ impl CameraModel {
 
     /// Ideal (undistorted) pixel of a camera-frame point, or `None` behind the camera.
     pub fn pinhole(&self, p_cam: &Vector3<f64>) -> Option<Vector2<f64>> {
-        if !(p_cam.z > MIN_DEPTH_M) || !p_cam.x.is_finite() || !p_cam.y.is_finite() {
+        if p_cam.z.is_nan()
+            || p_cam.z <= MIN_DEPTH_M
+            || !p_cam.x.is_finite()
+            || !p_cam.y.is_finite()
+        {
             return None;
         }
         Some(Vector2::new(
