@@ -1,1 +1,3 @@
 //! sagscope companion.
+
+pub mod store;
