@@ -1,0 +1,316 @@
+//! [`Segmenter`]: the tract model, one optimized plan per tile size, and the tiled frame run.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use tract_onnx::prelude::*;
+
+use super::config::SegmenterConfig;
+use super::decode::write_tile;
+use super::evidence::{EvidenceGates, has_conductor_evidence};
+use super::tiling::{Tile, TileGrid};
+use super::{NUM_CLASSES, SegmentError, SegmentationOutput};
+use crate::frame::RgbFrame;
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// A planned tile size: the runnable model and its output geometry.
+#[derive(Clone)]
+struct TilePlan {
+    plan: Plan,
+    out_w_cells: usize,
+    out_h_cells: usize,
+}
+
+/// The spacer segmenter (see the [module docs](super)).
+pub struct Segmenter {
+    config: SegmenterConfig,
+    model: InferenceModel,
+    stride: u32,
+    plans: Mutex<HashMap<(u32, u32), TilePlan>>,
+}
+
+impl std::fmt::Debug for Segmenter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Segmenter")
+            .field("config", &self.config)
+            .field("stride", &self.stride)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Segmenter {
+    /// Loads an ONNX segmenter (fp32 or QOperator int8, input `[1, 3, H, W]` float32 RGB in
+    /// [0, 1], output logits `[1, 3, H/s, W/s]`) and plans it for `config.tile_px` tiles.
+    pub fn load(path: impl AsRef<Path>, config: SegmenterConfig) -> Result<Self, SegmentError> {
+        let path = path.as_ref();
+        config.validate()?;
+        let model =
+            tract_onnx::onnx()
+                .model_for_path(path)
+                .map_err(|e| SegmentError::LoadModel {
+                    path: path.display().to_string(),
+                    reason: format!("{e:#}"),
+                })?;
+        Self::from_model(model, config)
+    }
+
+    /// Like [`Segmenter::load`] from the bytes of an ONNX file.
+    pub fn from_onnx_bytes(bytes: &[u8], config: SegmenterConfig) -> Result<Self, SegmentError> {
+        config.validate()?;
+        let model = tract_onnx::onnx()
+            .model_for_read(&mut std::io::Cursor::new(bytes))
+            .map_err(|e| SegmentError::LoadModel {
+                path: "<bytes>".into(),
+                reason: format!("{e:#}"),
+            })?;
+        Self::from_model(model, config)
+    }
+
+    fn from_model(model: InferenceModel, config: SegmenterConfig) -> Result<Self, SegmentError> {
+        let tile = config.tile_px;
+        let mut seg = Self {
+            config,
+            model,
+            stride: 1,
+            plans: Mutex::new(HashMap::new()),
+        };
+        let first = seg.build_plan(tile, tile)?;
+        seg.stride = tile / first.out_w_cells as u32;
+        if seg.stride == 0 || 16 % seg.stride != 0 || first.out_h_cells as u32 * seg.stride != tile
+        {
+            return Err(SegmentError::OutputShape {
+                shape: vec![1, NUM_CLASSES, first.out_h_cells, first.out_w_cells],
+                width_px: tile,
+                height_px: tile,
+            });
+        }
+        seg.plans
+            .lock()
+            .map_err(|_| SegmentError::WorkerPanicked)?
+            .insert((tile, tile), first);
+        Ok(seg)
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &SegmenterConfig {
+        &self.config
+    }
+
+    /// Output stride of the model (input pixels per output cell along each axis).
+    pub fn stride(&self) -> u32 {
+        self.stride
+    }
+
+    fn build_plan(&self, w: u32, h: u32) -> Result<TilePlan, SegmentError> {
+        let plan_err = |e: TractError| SegmentError::Plan {
+            width_px: w,
+            height_px: h,
+            reason: format!("{e:#}"),
+        };
+        let typed = self
+            .model
+            .clone()
+            .with_input_fact(0, f32::fact([1, 3, h as usize, w as usize]).into())
+            .and_then(|m| m.into_optimized())
+            .map_err(plan_err)?;
+        let fact = typed.output_fact(0).map_err(plan_err)?;
+        let shape: Vec<usize> = match fact.shape.as_concrete() {
+            Some(s) => s.to_vec(),
+            None => {
+                return Err(SegmentError::OutputShape {
+                    shape: vec![],
+                    width_px: w,
+                    height_px: h,
+                });
+            }
+        };
+        let ok = shape.len() == 4
+            && shape[0] == 1
+            && shape[1] == NUM_CLASSES
+            && shape[2] > 0
+            && shape[3] > 0
+            && w as usize % shape[3] == 0
+            && h as usize % shape[2] == 0
+            && w as usize / shape[3] == h as usize / shape[2];
+        if !ok {
+            return Err(SegmentError::OutputShape {
+                shape,
+                width_px: w,
+                height_px: h,
+            });
+        }
+        let plan = typed.into_runnable().map_err(plan_err)?;
+        Ok(TilePlan {
+            plan,
+            out_w_cells: shape[3],
+            out_h_cells: shape[2],
+        })
+    }
+
+    fn plan_for(&self, w: u32, h: u32) -> Result<TilePlan, SegmentError> {
+        if let Some(p) = self
+            .plans
+            .lock()
+            .map_err(|_| SegmentError::WorkerPanicked)?
+            .get(&(w, h))
+        {
+            return Ok(p.clone());
+        }
+        let p = self.build_plan(w, h)?;
+        if w as usize / p.out_w_cells != self.stride as usize {
+            return Err(SegmentError::OutputShape {
+                shape: vec![1, NUM_CLASSES, p.out_h_cells, p.out_w_cells],
+                width_px: w,
+                height_px: h,
+            });
+        }
+        self.plans
+            .lock()
+            .map_err(|_| SegmentError::WorkerPanicked)?
+            .insert((w, h), p.clone());
+        Ok(p)
+    }
+
+    /// Segments a whole frame: tiles with overlap, conductor-guided skipping, inference on
+    /// `config.threads` worker threads, decoding into a [`SegmentationOutput`].
+    pub fn segment_frame(&self, frame: &RgbFrame) -> Result<SegmentationOutput, SegmentError> {
+        if !frame.is_consistent() {
+            return Err(SegmentError::BadFrame {
+                width_px: frame.width_px,
+                height_px: frame.height_px,
+                expected: RgbFrame::byte_len(frame.width_px, frame.height_px).unwrap_or(0),
+                actual: frame.data.len(),
+            });
+        }
+        let cfg = &self.config;
+        let grid = TileGrid::new(
+            frame.width_px,
+            frame.height_px,
+            cfg.tile_px,
+            cfg.overlap_px,
+            self.stride,
+        );
+        let tile_plan = self.plan_for(grid.tile_w_px, grid.tile_h_px)?;
+        let gates = EvidenceGates {
+            contrast: cfg.evidence_contrast,
+            offset_px: cfg.evidence_offset_px,
+            min_pixels: cfg.evidence_min_pixels,
+            step_px: cfg.evidence_step_px,
+        };
+        let to_run: Vec<Tile> = grid
+            .tiles
+            .iter()
+            .copied()
+            .filter(|t| {
+                !cfg.skip_empty_tiles
+                    || has_conductor_evidence(
+                        frame,
+                        t.x_px,
+                        t.y_px,
+                        grid.tile_w_px,
+                        grid.tile_h_px,
+                        &gates,
+                    )
+            })
+            .collect();
+        let n_cells = grid.out_width as usize * grid.out_height as usize;
+        let buffers = Mutex::new((vec![0u8; n_cells], vec![0u8; n_cells]));
+        let next = AtomicUsize::new(0);
+        let worker = || -> Result<(), SegmentError> {
+            let mut state = tile_plan
+                .plan
+                .spawn()
+                .map_err(|e| SegmentError::Inference {
+                    x_px: 0,
+                    y_px: 0,
+                    reason: format!("{e:#}"),
+                })?;
+            loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                let Some(tile) = to_run.get(k) else {
+                    return Ok(());
+                };
+                let input = tile_input(frame, tile, grid.tile_w_px, grid.tile_h_px);
+                let infer_err = |e: TractError| SegmentError::Inference {
+                    x_px: tile.x_px,
+                    y_px: tile.y_px,
+                    reason: format!("{e:#}"),
+                };
+                let outputs = state.run(tvec!(input.into())).map_err(infer_err)?;
+                let logits = outputs[0].to_plain_array_view::<f32>().map_err(infer_err)?;
+                let logits = logits.as_slice().ok_or_else(|| SegmentError::Inference {
+                    x_px: tile.x_px,
+                    y_px: tile.y_px,
+                    reason: "non-contiguous output".into(),
+                })?;
+                let mut guard = buffers.lock().map_err(|_| SegmentError::WorkerPanicked)?;
+                let (classes, probs) = &mut *guard;
+                write_tile(
+                    logits,
+                    tile_plan.out_w_cells,
+                    tile_plan.out_h_cells,
+                    tile,
+                    self.stride,
+                    grid.out_width as usize,
+                    classes,
+                    probs,
+                );
+            }
+        };
+        let threads = cfg.threads.min(to_run.len()).max(1);
+        if threads == 1 {
+            worker()?;
+        } else {
+            std::thread::scope(|s| -> Result<(), SegmentError> {
+                let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
+                for h in handles {
+                    h.join().map_err(|_| SegmentError::WorkerPanicked)??;
+                }
+                Ok(())
+            })?;
+        }
+        let (classes, spacer_prob) = buffers
+            .into_inner()
+            .map_err(|_| SegmentError::WorkerPanicked)?;
+        Ok(SegmentationOutput {
+            width_px: frame.width_px,
+            height_px: frame.height_px,
+            stride: self.stride,
+            out_width: grid.out_width,
+            out_height: grid.out_height,
+            classes,
+            spacer_prob,
+            tiles_run: to_run.len() as u32,
+            tiles_skipped: (grid.tiles.len() - to_run.len()) as u32,
+        })
+    }
+}
+
+/// The network input for one tile: NCHW float32 RGB, `value / 255`, pixels past the frame
+/// edge replicated from the nearest edge pixel (exactly what training does at borders).
+fn tile_input(frame: &RgbFrame, tile: &Tile, w: u32, h: u32) -> Tensor {
+    let (w, h) = (w as usize, h as usize);
+    let mut arr = tract_ndarray::Array4::<f32>::zeros((1, 3, h, w));
+    let fw = frame.width_px as usize;
+    let fh = frame.height_px as usize;
+    if let Some(buf) = arr.as_slice_mut() {
+        let plane = w * h;
+        for ty in 0..h {
+            let y = (tile.y_px as usize + ty).min(fh - 1);
+            for tx in 0..w {
+                let x = (tile.x_px as usize + tx).min(fw - 1);
+                let i = (y * fw + x) * 3;
+                if let Some(px) = frame.data.get(i..i + 3) {
+                    let o = ty * w + tx;
+                    buf[o] = f32::from(px[0]) / 255.0;
+                    buf[plane + o] = f32::from(px[1]) / 255.0;
+                    buf[2 * plane + o] = f32::from(px[2]) / 255.0;
+                }
+            }
+        }
+    }
+    arr.into_tensor()
+}

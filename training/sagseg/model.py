@@ -1,0 +1,112 @@
+"""The spacer segmentation network ("SagSeg").
+
+A small fully-convolutional net shaped for tract's int8 path:
+
+* a patchify stem (4x4 convolution, stride 4) so the only convolution that touches the
+  full-resolution image has a patch matrix the size of the input itself,
+* every later layer at 1/4, 1/8 or 1/16 resolution is a 1x1 convolution or a depthwise 3x3
+  convolution (no dense 3x3 convolution, so no 9x im2col copy in the int8 kernels),
+* skip connections are additions (no concat: tract rejects QLinearConcat), and upsampling is
+  a 1x1 convolution followed by DepthToSpace (no Resize), so the quantized graph is
+  QLinearConv chains with a few float Add / DepthToSpace islands,
+* logits at stride 2: the 1/4-resolution head predicts a 2x2 block of logits per cell
+  (1x1 conv to 12 channels + DepthToSpace(2)).
+
+Input: float32 NCHW RGB in [0, 1] (u8 / 255). Output "logits": float32 [N, 3, H/2, W/2]
+(class 0 background, 1 conductor, 2 spacer). H and W must be multiples of 16.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+OUTPUT_STRIDE = 2
+SIZE_MULTIPLE = 16
+NUM_CLASSES = 3
+
+
+class DwBlock(nn.Module):
+    """Depthwise 3x3 + ReLU, pointwise 1x1 + ReLU, residual add."""
+
+    def __init__(self, ch: int, dilation: int = 1):
+        super().__init__()
+        self.dw = nn.Conv2d(ch, ch, 3, padding=dilation, dilation=dilation, groups=ch)
+        self.pw = nn.Conv2d(ch, ch, 1)
+
+    def forward(self, x):
+        y = F.relu(self.dw(x))
+        y = F.relu(self.pw(y))
+        return x + y
+
+
+class Up(nn.Module):
+    """1x1 conv to out_ch*4 channels and DepthToSpace(2): a learned 2x upsampling."""
+
+    def __init__(self, in_ch: int, out_ch: int):
+        super().__init__()
+        self.pw = nn.Conv2d(in_ch, out_ch * 4, 1)
+
+    def forward(self, x):
+        return F.pixel_shuffle(F.relu(self.pw(x)), 2)
+
+
+class SagSeg(nn.Module):
+    def __init__(self, c4: int = 32, c8: int = 48, c16: int = 64):
+        super().__init__()
+        self.stem = nn.Conv2d(3, c4, 4, stride=4)
+        self.b4 = nn.Sequential(DwBlock(c4), DwBlock(c4))
+        self.down8 = nn.Conv2d(c4, c8, 2, stride=2)
+        self.b8 = nn.Sequential(DwBlock(c8), DwBlock(c8, dilation=2))
+        self.down16 = nn.Conv2d(c8, c16, 2, stride=2)
+        self.b16 = nn.Sequential(DwBlock(c16), DwBlock(c16, dilation=2), DwBlock(c16, dilation=4))
+        self.up16 = Up(c16, c8)
+        self.up8 = Up(c8, c4)
+        self.head_blk = DwBlock(c4)
+        self.head = nn.Conv2d(c4, NUM_CLASSES * OUTPUT_STRIDE * OUTPUT_STRIDE, 1)
+
+    def forward(self, x):
+        s4 = self.b4(F.relu(self.stem(x)))
+        s8 = self.b8(F.relu(self.down8(s4)))
+        s16 = self.b16(F.relu(self.down16(s8)))
+        u8 = s8 + self.up16(s16)
+        u4 = s4 + self.up8(u8)
+        return F.pixel_shuffle(self.head(self.head_blk(u4)), OUTPUT_STRIDE)
+
+
+def count_params(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def macs_per_input_pixel(model: nn.Module, size: int = 256) -> float:
+    """Multiply-accumulates per input pixel, counted with forward hooks on every Conv2d."""
+    total = 0
+
+    def hook(mod, inp, out):
+        nonlocal total
+        k = mod.kernel_size[0] * mod.kernel_size[1] * (mod.in_channels // mod.groups)
+        total += out.numel() * k
+
+    hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
+    with torch.no_grad():
+        model(torch.zeros(1, 3, size, size))
+    for h in hs:
+        h.remove()
+    return total / (size * size)
+
+
+def export_onnx(model: nn.Module, path: str, size: int = 256) -> None:
+    """Export with symbolic H and W (tract is given a concrete shape per tile size at load)."""
+    model.eval()
+    dummy = torch.zeros(1, 3, size, size)
+    torch.onnx.export(
+        model,
+        (dummy,),
+        path,
+        input_names=["image"],
+        output_names=["logits"],
+        dynamic_axes={"image": {0: "n", 2: "h", 3: "w"}, "logits": {0: "n", 2: "oh", 3: "ow"}},
+        opset_version=13,
+        dynamo=False,
+    )

@@ -1,0 +1,57 @@
+"""Static int8 quantization with onnxruntime, in the form tract 0.23 runs as real int8 kernels.
+
+QOperator format, only Conv (and the Relu that follow them, which onnxruntime folds into the
+QLinearConv output range) quantized: the result is chains of QLinearConv with u8 activations
+and a few float islands (the residual Add and DepthToSpace), each entered through
+DequantizeLinear and left through QuantizeLinear. No QLinearAdd / QLinearConcat (Microsoft-only
+ops that tract rejects) and no QDQ pairs (tract 0.23 does not fuse them).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+from onnxruntime.quantization import (
+    CalibrationDataReader,
+    CalibrationMethod,
+    QuantFormat,
+    QuantType,
+    quantize_static,
+)
+
+
+class TileReader(CalibrationDataReader):
+    def __init__(self, tiles: Iterable[np.ndarray], input_name: str = "image"):
+        self._it = iter([{input_name: t[None].astype(np.float32)} for t in tiles])
+
+    def get_next(self):
+        return next(self._it, None)
+
+
+def quantize(
+    fp32_path: str,
+    int8_path: str,
+    calib_tiles: Iterable[np.ndarray],
+    per_channel: bool = False,
+    weight_type: QuantType = QuantType.QInt8,
+    method: CalibrationMethod = CalibrationMethod.MinMax,
+) -> dict:
+    """Quantize `fp32_path` into `int8_path`; returns the settings for the model card."""
+    settings = dict(
+        quant_format=QuantFormat.QOperator,
+        op_types_to_quantize=["Conv", "Relu"],
+        per_channel=per_channel,
+        activation_type=QuantType.QUInt8,
+        weight_type=weight_type,
+        calibrate_method=method,
+        extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
+    )
+    quantize_static(fp32_path, int8_path, TileReader(calib_tiles), **settings)
+    return {
+        "format": "QOperator (QLinearConv; Add and DepthToSpace stay float)",
+        "ops_quantized": "Conv, Relu (folded)",
+        "activations": "uint8 asymmetric, per tensor",
+        "weights": f"{weight_type.name} symmetric, {'per channel' if per_channel else 'per tensor'}",
+        "calibration": method.name,
+    }

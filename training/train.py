@@ -1,0 +1,237 @@
+#!/usr/bin/env python3
+"""One command: dataset → train → ONNX → static int8 → evaluate → fixtures → model card.
+
+    training/.venv/bin/python training/train.py            # full run (≈ 60 min on 2 cores)
+    training/.venv/bin/python training/train.py --quick    # smoke run (a few minutes)
+
+Outputs (in --models, default `models/`): spacer-seg-fp32.onnx, spacer-seg-int8.onnx,
+metrics.json, fixtures/ (tiles + onnxruntime argmax for the tract test), README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from sagseg.data import build_datasets, load_npz, soft_targets  # noqa: E402
+from sagseg.evaluate import evaluate, run_logits, session  # noqa: E402
+from sagseg.model import SagSeg, count_params, export_onnx, macs_per_input_pixel  # noqa: E402
+from sagseg.modelcard import write_model_card  # noqa: E402
+from sagseg.quantize import quantize  # noqa: E402
+
+CLASS_WEIGHTS = torch.tensor([1.0, 3.0, 6.0])
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator):
+    """Random 90° rotations and flips (label preserving), applied per batch."""
+    k = int(torch.randint(0, 4, (1,), generator=g))
+    x, y = torch.rot90(x, k, (2, 3)), torch.rot90(y, k, (2, 3))
+    if int(torch.randint(0, 2, (1,), generator=g)):
+        x, y = x.flip(3), y.flip(3)
+    return x, y
+
+
+def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator):
+    """crop×crop windows at even offsets (so the stride-2 targets stay aligned; the net sees
+    every even phase of its 16-px grid, as tiles at even origins do onboard);
+    half of them centred near a spacer when the tile has one."""
+    n, h, w, _ = images.shape
+    xs, ys = [], []
+    for i in idx.tolist():
+        cs = centres_by_tile.get(i)
+        if cs and float(torch.rand(1, generator=g)) < 0.5:
+            cx, cy = cs[int(torch.randint(0, len(cs), (1,), generator=g))]
+            jx, jy = (torch.rand(2, generator=g) - 0.5) * crop * 0.6
+            x0, y0 = int(cx + jx) - crop // 2, int(cy + jy) - crop // 2
+        else:
+            x0 = int(torch.randint(0, w - crop + 1, (1,), generator=g))
+            y0 = int(torch.randint(0, h - crop + 1, (1,), generator=g))
+        x0 = min(max(0, x0 // 2 * 2), w - crop)
+        y0 = min(max(0, y0 // 2 * 2), h - crop)
+        xs.append(images[i, y0 : y0 + crop, x0 : x0 + crop])
+        ys.append(targets[i, :, y0 // 2 : (y0 + crop) // 2, x0 // 2 : (x0 + crop) // 2])
+    x = torch.stack(xs).permute(0, 3, 1, 2).float().div_(255.0)
+    return x, torch.stack(ys)
+
+
+def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Class-weighted soft cross-entropy + soft Dice on the spacer channel."""
+    logp = F.log_softmax(logits, dim=1)
+    w = CLASS_WEIGHTS.view(1, 3, 1, 1)
+    ce = -(w * target * logp).sum(1).sum() / (w * target).sum(1).sum()
+    p = logp.exp()[:, 2]
+    t = target[:, 2]
+    dice = 1 - (2 * (p * t).sum() + 1) / (p.sum() + t.sum() + 1)
+    return ce + 0.5 * dice
+
+
+def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, seed: int, log, crop: int):
+    torch.manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)
+    images = torch.from_numpy(train_set["images"])  # N H W 3 u8
+    centres_by_tile: dict = {}
+    for t, cx, cy, _ in train_set["centres"]:
+        centres_by_tile.setdefault(int(t), []).append((cx, cy))
+    targets = torch.from_numpy(soft_targets(train_set["classes"]))
+    n = len(images)
+    steps_per_epoch = n // batch
+    total_steps = steps_per_epoch * max_epochs
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
+    max_lr = 3e-3
+    model = model.to(memory_format=torch.channels_last)
+    model.train()
+    t0 = time.time()
+    step = 0
+    budget_s = minutes * 60
+    for epoch in range(max_epochs):
+        perm = torch.randperm(n, generator=g)
+        run = 0.0
+        for b in range(steps_per_epoch):
+            idx = perm[b * batch : (b + 1) * batch]
+            x, y = crops(images, targets, centres_by_tile, idx, crop, g)
+            x, y = augment(x, y, g)
+            x = x.contiguous(memory_format=torch.channels_last)
+            loss = loss_fn(model(x), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            # One-cycle on progress = max(step fraction, time fraction): warm-up 5 %, cosine
+            # down to 2 % of the peak, so a run cut by the time budget still ends annealed.
+            progress = max(step / total_steps, (time.time() - t0) / budget_s)
+            lr = max_lr * (progress / 0.05 if progress < 0.05 else
+                           0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, (progress - 0.05) / 0.95))))
+            for group in opt.param_groups:
+                group["lr"] = lr
+            opt.step()
+            step += 1
+            run += float(loss.detach())
+            if time.time() - t0 > budget_s:
+                log(f"time budget reached at epoch {epoch} step {b}")
+                return dict(epochs=epoch + b / steps_per_epoch, steps=step, seconds=time.time() - t0)
+        log(f"epoch {epoch + 1}/{max_epochs} loss {run / steps_per_epoch:.4f} "
+            f"({time.time() - t0:.0f} s, {step * batch / (time.time() - t0):.1f} img/s)")
+    return dict(epochs=max_epochs, steps=step, seconds=time.time() - t0)
+
+
+def write_fixtures(fixdir: Path, test: dict, int8_path: Path, fp32_path: Path, count: int) -> dict:
+    """Test tiles as PNG plus onnxruntime's argmax (raw u8, row-major) for the tract test."""
+    fixdir.mkdir(parents=True, exist_ok=True)
+    # Prefer tiles with spacers in them.
+    has = [i for i in range(len(test["images"])) if (test["classes"][i] == 2).any()]
+    pick = (has + [i for i in range(len(test["images"])) if i not in has])[:count]
+    s8, s32 = session(str(int8_path), 1), session(str(fp32_path), 1)
+    entries = []
+    for j, i in enumerate(pick):
+        img = test["images"][i]
+        name = f"tile{j:02d}"
+        Image.fromarray(img).save(fixdir / f"{name}.png", optimize=True)
+        for tag, s in (("int8", s8), ("fp32", s32)):
+            lg = run_logits(s, img[None])[0]
+            (fixdir / f"{name}.{tag}.argmax.u8").write_bytes(lg.argmax(0).astype(np.uint8).tobytes())
+        entries.append(dict(name=name, width_px=int(img.shape[1]), height_px=int(img.shape[0]),
+                            out_width=int(lg.shape[2]), out_height=int(lg.shape[1])))
+    manifest = dict(
+        tiles=entries,
+        normalisation="float32 NCHW RGB = u8 / 255",
+        argmax="onnxruntime CPU, row-major u8, [out_height][out_width], classes 0 bg 1 conductor 2 spacer",
+        int8_sha256=sha256(int8_path),
+        fp32_sha256=sha256(fp32_path),
+    )
+    (fixdir / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="smoke run: tiny data, one short epoch")
+    ap.add_argument("--source", default="auto", choices=["auto", "sim", "builtin"],
+                    help="dataset source: sagscope-sim dataset, or the built-in renderer")
+    ap.add_argument("--data", type=Path, default=HERE / "data")
+    ap.add_argument("--models", type=Path, default=HERE.parent / "models")
+    ap.add_argument("--reuse-data", action="store_true", help="keep existing DATA/{train,test}.npz")
+    ap.add_argument("--n-train", type=int, default=3000)
+    ap.add_argument("--n-test", type=int, default=400)
+    ap.add_argument("--tile", type=int, default=256)
+    ap.add_argument("--seed-train", type=int, default=20230510)
+    ap.add_argument("--seed-test", type=int, default=77000001)
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--minutes", type=float, default=38.0, help="training time budget")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--crop", type=int, default=128, help="training crop (multiple of 16)")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    if args.quick:
+        args.n_train, args.n_test, args.epochs, args.minutes = 96, 32, 1, 2.0
+        args.data = args.data / "quick"
+    torch.set_num_threads(args.threads)
+    args.models.mkdir(parents=True, exist_ok=True)
+    args.data.mkdir(parents=True, exist_ok=True)
+    logf = open(args.data / "train.log", "a")
+
+    def log(msg):
+        print(msg, flush=True)
+        logf.write(msg + "\n")
+        logf.flush()
+
+    t_start = time.time()
+    if not (args.reuse_data and (args.data / "train.npz").exists()):
+        src = build_datasets(args.data, HERE.parent, args.source, args.n_train, args.n_test, args.tile,
+                             args.seed_train, args.seed_test)
+        (args.data / "source.txt").write_text(src)
+    src = (args.data / "source.txt").read_text().strip()
+    train_set, test_set = load_npz(args.data / "train.npz"), load_npz(args.data / "test.npz")
+    log(f"data: {src}, train {len(train_set['images'])}, test {len(test_set['images'])} "
+        f"({time.time() - t_start:.0f} s)")
+
+    model = SagSeg()
+    info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model))
+    log(f"model: {info}")
+    tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop)
+    model.eval()
+    model = model.to(memory_format=torch.contiguous_format)
+
+    out = args.models if not args.quick else args.data
+    out.mkdir(parents=True, exist_ok=True)
+    fp32 = out / "spacer-seg-fp32.onnx"
+    int8 = out / "spacer-seg-int8.onnx"
+    export_onnx(model, str(fp32), args.tile)
+    calib_idx = np.random.default_rng(1).choice(len(train_set["images"]), min(64, len(train_set["images"])), False)
+    calib = [train_set["images"][i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in calib_idx]
+    qinfo = quantize(str(fp32), str(int8), calib)
+    log(f"quantized: {qinfo}")
+
+    m32, _ = evaluate(str(fp32), test_set)
+    m8, _ = evaluate(str(int8), test_set)
+    log(f"fp32: {m32}")
+    log(f"int8: {m8}")
+    manifest = write_fixtures(out / "fixtures", test_set, int8, fp32, 4 if not args.quick else 2)
+    metrics = dict(
+        source=src, model=info, training=tr, quantization=qinfo, fp32=m32, int8=m8,
+        data=dict(n_train=len(train_set["images"]), n_test=len(test_set["images"]), tile=args.tile,
+                  seed_train=args.seed_train, seed_test=args.seed_test),
+        sha256=dict(int8=manifest["int8_sha256"], fp32=manifest["fp32_sha256"]),
+        torch=torch.__version__, total_seconds=time.time() - t_start,
+    )
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_model_card(out, metrics)
+    log(f"done in {time.time() - t_start:.0f} s → {out}")
+
+
+if __name__ == "__main__":
+    main()
