@@ -1,0 +1,90 @@
+//! The interface between the solver and a camera model.
+
+use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+
+/// One image measurement of a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Camera (pose) index.
+    pub camera: usize,
+    /// Point index.
+    pub point: usize,
+    /// Measured image position (the model's units, e.g. pixels).
+    pub observed: Vector2<f64>,
+}
+
+/// Residual and Jacobian blocks of one observation at the current estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Linearization<const C: usize, const G: usize> {
+    /// Residual `predicted − observed` (already whitened).
+    pub residual: Vector2<f64>,
+    /// ∂r/∂(camera tangent), 2×C.
+    pub d_camera: SMatrix<f64, 2, C>,
+    /// ∂r/∂(point), 2×3.
+    pub d_point: SMatrix<f64, 2, 3>,
+    /// ∂r/∂(global tangent), 2×G.
+    pub d_global: SMatrix<f64, 2, G>,
+}
+
+/// A whitened prior residual on one parameter block and its Jacobian.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior<const N: usize> {
+    /// Whitened residual.
+    pub residual: SVector<f64, N>,
+    /// ∂residual/∂tangent.
+    pub jacobian: SMatrix<f64, N, N>,
+}
+
+/// A camera model for the bundle adjuster: `C` tangent dimensions per camera, `G` for the block shared by every
+/// camera (boresight, calibration; 0 when absent).
+pub trait BundleModel<const C: usize, const G: usize> {
+    /// Per-camera state (e.g. rotation, translation, intrinsics).
+    type Camera: Clone;
+    /// Shared state.
+    type Global: Clone;
+
+    /// Residual of one observation, or `None` when the prediction is undefined (point on or behind the camera
+    /// plane, non-finite values).
+    fn residual(
+        &self,
+        obs: &Observation,
+        camera: &Self::Camera,
+        global: &Self::Global,
+        point: &Vector3<f64>,
+    ) -> Option<Vector2<f64>>;
+
+    /// Residual and analytic Jacobian blocks, or `None` as for [`BundleModel::residual`].
+    fn linearize(
+        &self,
+        obs: &Observation,
+        camera: &Self::Camera,
+        global: &Self::Global,
+        point: &Vector3<f64>,
+    ) -> Option<Linearization<C, G>>;
+
+    /// `camera ⊞ delta`.
+    fn camera_plus(&self, camera: &Self::Camera, delta: &SVector<f64, C>) -> Self::Camera;
+
+    /// `global ⊞ delta`.
+    fn global_plus(&self, global: &Self::Global, delta: &SVector<f64, G>) -> Self::Global;
+
+    /// Prior on camera `index`, if any.
+    fn camera_prior(&self, _index: usize, _camera: &Self::Camera) -> Option<Prior<C>> {
+        None
+    }
+
+    /// Prior on the global block, if any.
+    fn global_prior(&self, _global: &Self::Global) -> Option<Prior<G>> {
+        None
+    }
+
+    /// Which global tangent coordinates are free; fixed ones get a zero step.
+    fn global_free(&self) -> [bool; G] {
+        [true; G]
+    }
+
+    /// Whether camera `index` is held fixed.
+    fn camera_fixed(&self, _index: usize) -> bool {
+        false
+    }
+}

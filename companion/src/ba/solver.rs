@@ -1,0 +1,691 @@
+//! Levenberg–Marquardt with the Schur complement over points.
+//!
+//! Normal equations of the (robustly reweighted, whitened) problem, damped Marquardt-style:
+//!
+//! ```text
+//! [ U + λD_c   W        ] [δc]   [−g_c]
+//! [ Wᵀ         V + λD_p ] [δp] = [−g_p]
+//! ```
+//!
+//! `V` is block-diagonal (one 3×3 block per point), so the points are eliminated: the reduced camera system
+//! `S δc = −g_c + W V⁻¹ g_p` with `S = U + λD_c − W V⁻¹ Wᵀ` is assembled block by block (C×C camera blocks, the
+//! G-wide global rows last) into a profile matrix and factored by Cholesky; then `δp = V⁻¹(−g_p − Wᵀ δc)`.
+//! `D = clamp(diag(JᵀJ), min_diagonal, max_diagonal)` and the trust-region update follow Ceres' LM (Nielsen's
+//! rule on success, a doubling factor on failure).
+//!
+//! Stability: observations whose prediction is undefined at the start (on or behind the camera plane for models
+//! that reject those) are left out for the whole solve and counted; a trial step that makes a kept observation
+//! undefined or the cost non-finite is rejected like any step that does not decrease the cost. A point whose
+//! damped 3×3 block is not invertible is held still for that iteration.
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+use super::cholesky::ProfileMatrix;
+use super::loss::RobustLoss;
+use super::model::{BundleModel, Linearization, Observation};
+use super::BaError;
+
+/// Cameras, shared block and points being adjusted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BundleState<Cam, Glob> {
+    /// Per-camera states.
+    pub cameras: Vec<Cam>,
+    /// The block shared by every camera.
+    pub global: Glob,
+    /// Points.
+    pub points: Vec<Vector3<f64>>,
+}
+
+/// Settings of [`solve`]; defaults follow Ceres Solver's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverOptions {
+    /// Largest number of iterations (successful or not).
+    pub max_iterations: usize,
+    /// Stop when an accepted step changes the cost by less than this fraction.
+    pub function_tolerance: f64,
+    /// Stop when the largest gradient component is below this.
+    pub gradient_tolerance: f64,
+    /// Stop when the step is smaller than this fraction of the parameter norm.
+    pub parameter_tolerance: f64,
+    /// Initial trust-region radius (λ = 1 / radius).
+    pub initial_trust_region_radius: f64,
+    /// Clamp of the Marquardt diagonal, lower end.
+    pub min_diagonal: f64,
+    /// Clamp of the Marquardt diagonal, upper end.
+    pub max_diagonal: f64,
+    /// Smallest ratio of actual to predicted decrease for a step to be accepted.
+    pub min_relative_decrease: f64,
+    /// Robust loss on observation residuals (priors are never robustified).
+    pub loss: RobustLoss,
+    /// Compute the marginal covariance of every point at the solution.
+    pub point_covariance: bool,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            function_tolerance: 1e-6,
+            gradient_tolerance: 1e-10,
+            parameter_tolerance: 1e-8,
+            initial_trust_region_radius: 1e4,
+            min_diagonal: 1e-6,
+            max_diagonal: 1e32,
+            min_relative_decrease: 1e-3,
+            loss: RobustLoss::Squared,
+            point_covariance: false,
+        }
+    }
+}
+
+/// Why the solver stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TerminationReason {
+    /// Relative cost change below `function_tolerance`.
+    FunctionTolerance,
+    /// Gradient below `gradient_tolerance`.
+    GradientTolerance,
+    /// Step below `parameter_tolerance`.
+    ParameterTolerance,
+    /// `max_iterations` reached.
+    MaxIterations,
+    /// The damping grew without bound: no descent step could be found.
+    NoProgress,
+}
+
+/// Result of [`solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverSummary {
+    /// Cost ½ Σ ρ(‖r‖²) (+ ½ ‖priors‖²) at the start.
+    pub initial_cost: f64,
+    /// Cost at the end.
+    pub final_cost: f64,
+    /// Iterations run (successful and unsuccessful).
+    pub iterations: usize,
+    /// Accepted steps.
+    pub successful_iterations: usize,
+    /// Why it stopped.
+    pub termination: TerminationReason,
+    /// Wall time, seconds.
+    pub wall_time_s: f64,
+    /// Observations left out because their prediction was undefined at the start.
+    pub excluded_observations: usize,
+    /// Cost after each iteration (the accepted cost, so unchanged by a rejected step).
+    pub cost_history: Vec<f64>,
+    /// Marginal covariance of every point (when asked for; `None` where the point's block is singular).
+    pub point_covariances: Option<Vec<Option<Matrix3<f64>>>>,
+}
+
+/// Precomputed structure of a problem.
+struct Structure {
+    /// Observation indices grouped by point, cameras ascending inside a point.
+    by_point: Vec<usize>,
+    /// `by_point[point_start[i]..point_start[i + 1]]` are point i's observations.
+    point_start: Vec<usize>,
+    /// Observation usable (prediction defined at the start).
+    active: Vec<bool>,
+    /// First column of every row of the reduced camera system.
+    first: Vec<usize>,
+}
+
+fn build_structure<const C: usize, const G: usize>(
+    n_cameras: usize,
+    n_points: usize,
+    observations: &[Observation],
+    active: Vec<bool>,
+) -> Structure {
+    let mut by_point: Vec<usize> = (0..observations.len()).filter(|&k| active[k]).collect();
+    by_point.sort_by_key(|&k| (observations[k].point, observations[k].camera));
+    let mut point_start = vec![0usize; n_points + 1];
+    for &k in &by_point {
+        point_start[observations[k].point + 1] += 1;
+    }
+    for i in 0..n_points {
+        point_start[i + 1] += point_start[i];
+    }
+    let mut first_cam: Vec<usize> = (0..n_cameras).collect();
+    for i in 0..n_points {
+        let obs = &by_point[point_start[i]..point_start[i + 1]];
+        if let Some(&k0) = obs.first() {
+            let min_cam = observations[k0].camera;
+            for &k in obs {
+                let c = observations[k].camera;
+                first_cam[c] = first_cam[c].min(min_cam);
+            }
+        }
+    }
+    let n = n_cameras * C + G;
+    let mut first = vec![0usize; n];
+    for (c, &fc) in first_cam.iter().enumerate() {
+        for r in 0..C {
+            first[c * C + r] = fc * C;
+        }
+    }
+    Structure {
+        by_point,
+        point_start,
+        active,
+        first,
+    }
+}
+
+/// Add `scale · m` into `s` at (row0, col0); with `lower_only`, skip entries above the diagonal.
+#[inline]
+fn add_block<const R: usize, const K: usize>(
+    s: &mut ProfileMatrix,
+    row0: usize,
+    col0: usize,
+    m: &SMatrix<f64, R, K>,
+    lower_only: bool,
+) {
+    for a in 0..R {
+        let row = s.row_mut(row0 + a, col0, K);
+        let len = if lower_only { (a + 1).min(K) } else { K };
+        for (b, v) in row.iter_mut().enumerate().take(len) {
+            *v += m[(a, b)];
+        }
+    }
+}
+
+/// Whitened, reweighted linearisation of every kept observation.
+struct Linearized<const C: usize, const G: usize> {
+    lin: Vec<Option<Linearization<C, G>>>,
+    grad_c: Vec<f64>,
+    grad_p: Vec<Vector3<f64>>,
+    /// Undamped diagonal of U (camera side) and of every V block.
+    diag_c: Vec<f64>,
+    diag_p: Vec<Vector3<f64>>,
+    /// U blocks and priors: reduced-system base before damping and Schur terms.
+    u_diag_blocks: Vec<SMatrix<f64, C, C>>,
+    u_gc_blocks: Vec<SMatrix<f64, G, C>>,
+    u_gg: SMatrix<f64, G, G>,
+    v_blocks: Vec<Matrix3<f64>>,
+}
+
+struct Solver<'a, const C: usize, const G: usize, M: BundleModel<C, G>> {
+    model: &'a M,
+    obs: &'a [Observation],
+    st: Structure,
+    opts: SolverOptions,
+    n_cameras: usize,
+    n_points: usize,
+    free_global: [bool; G],
+}
+
+impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
+    fn dim(&self) -> usize {
+        self.n_cameras * C + G
+    }
+
+    fn cost(&self, s: &BundleState<M::Camera, M::Global>) -> Option<f64> {
+        let mut total = 0.0;
+        for &k in &self.st.by_point {
+            let o = &self.obs[k];
+            let r = self.model.residual(o, &s.cameras[o.camera], &s.global, &s.points[o.point])?;
+            total += 0.5 * self.opts.loss.rho(r.norm_squared());
+        }
+        for (c, cam) in s.cameras.iter().enumerate() {
+            if let Some(p) = self.model.camera_prior(c, cam) {
+                total += 0.5 * p.residual.norm_squared();
+            }
+        }
+        if let Some(p) = self.model.global_prior(&s.global) {
+            total += 0.5 * p.residual.norm_squared();
+        }
+        total.is_finite().then_some(total)
+    }
+
+    fn linearize(&self, s: &BundleState<M::Camera, M::Global>) -> Linearized<C, G> {
+        let n = self.dim();
+        let mut lz = Linearized {
+            lin: vec![None; self.obs.len()],
+            grad_c: vec![0.0; n],
+            grad_p: vec![Vector3::zeros(); self.n_points],
+            diag_c: vec![0.0; n],
+            diag_p: vec![Vector3::zeros(); self.n_points],
+            u_diag_blocks: vec![SMatrix::zeros(); self.n_cameras],
+            u_gc_blocks: vec![SMatrix::zeros(); self.n_cameras],
+            u_gg: SMatrix::zeros(),
+            v_blocks: vec![Matrix3::zeros(); self.n_points],
+        };
+        let gofs = self.n_cameras * C;
+        for &k in &self.st.by_point {
+            let o = &self.obs[k];
+            let Some(mut l) = self.model.linearize(o, &s.cameras[o.camera], &s.global, &s.points[o.point]) else {
+                continue;
+            };
+            let sw = self.opts.loss.weight(l.residual.norm_squared()).sqrt();
+            l.residual *= sw;
+            l.d_camera *= sw;
+            l.d_point *= sw;
+            l.d_global *= sw;
+            if self.model.camera_fixed(o.camera) {
+                l.d_camera.fill(0.0);
+            }
+            for (g, free) in self.free_global.iter().enumerate() {
+                if !free {
+                    l.d_global.column_mut(g).fill(0.0);
+                }
+            }
+            let c = o.camera;
+            lz.u_diag_blocks[c] += l.d_camera.transpose() * l.d_camera;
+            let gc = l.d_camera.transpose() * l.residual;
+            for a in 0..C {
+                lz.grad_c[c * C + a] += gc[a];
+            }
+            if G > 0 {
+                lz.u_gc_blocks[c] += l.d_global.transpose() * l.d_camera;
+                lz.u_gg += l.d_global.transpose() * l.d_global;
+                let gg = l.d_global.transpose() * l.residual;
+                for a in 0..G {
+                    lz.grad_c[gofs + a] += gg[a];
+                }
+            }
+            lz.v_blocks[o.point] += l.d_point.transpose() * l.d_point;
+            lz.grad_p[o.point] += l.d_point.transpose() * l.residual;
+            lz.lin[k] = Some(l);
+        }
+        for (c, cam) in s.cameras.iter().enumerate() {
+            if self.model.camera_fixed(c) {
+                continue;
+            }
+            if let Some(p) = self.model.camera_prior(c, cam) {
+                lz.u_diag_blocks[c] += p.jacobian.transpose() * p.jacobian;
+                let g = p.jacobian.transpose() * p.residual;
+                for a in 0..C {
+                    lz.grad_c[c * C + a] += g[a];
+                }
+            }
+        }
+        if let Some(mut p) = self.model.global_prior(&s.global) {
+            for (g, free) in self.free_global.iter().enumerate() {
+                if !free {
+                    p.jacobian.column_mut(g).fill(0.0);
+                }
+            }
+            lz.u_gg += p.jacobian.transpose() * p.jacobian;
+            let g = p.jacobian.transpose() * p.residual;
+            for a in 0..G {
+                lz.grad_c[gofs + a] += g[a];
+            }
+        }
+        for c in 0..self.n_cameras {
+            for a in 0..C {
+                lz.diag_c[c * C + a] = lz.u_diag_blocks[c][(a, a)];
+            }
+        }
+        for a in 0..G {
+            lz.diag_c[gofs + a] = lz.u_gg[(a, a)];
+        }
+        for i in 0..self.n_points {
+            lz.diag_p[i] = lz.v_blocks[i].diagonal();
+        }
+        lz
+    }
+
+    fn clamp(&self, d: f64) -> f64 {
+        d.clamp(self.opts.min_diagonal, self.opts.max_diagonal)
+    }
+
+    /// Assemble and factor the reduced camera system with damping `lambda`. Returns the point inverses.
+    fn reduce(
+        &self,
+        lz: &Linearized<C, G>,
+        lambda: f64,
+        s_mat: &mut ProfileMatrix,
+        rhs: &mut [f64],
+    ) -> Vec<Option<Matrix3<f64>>> {
+        s_mat.clear();
+        let gofs = self.n_cameras * C;
+        for (r, g) in rhs.iter_mut().zip(&lz.grad_c) {
+            *r = -g;
+        }
+        for c in 0..self.n_cameras {
+            let mut u = lz.u_diag_blocks[c];
+            if self.model.camera_fixed(c) {
+                u = SMatrix::identity();
+            } else {
+                for a in 0..C {
+                    u[(a, a)] += lambda * self.clamp(lz.diag_c[c * C + a]);
+                }
+            }
+            add_block(s_mat, c * C, c * C, &u, true);
+            if G > 0 {
+                add_block(s_mat, gofs, c * C, &lz.u_gc_blocks[c], false);
+            }
+        }
+        if G > 0 {
+            let mut u = lz.u_gg;
+            for a in 0..G {
+                if self.free_global[a] {
+                    u[(a, a)] += lambda * self.clamp(lz.diag_c[gofs + a]);
+                } else {
+                    u[(a, a)] = 1.0;
+                }
+            }
+            add_block(s_mat, gofs, gofs, &u, true);
+        }
+        let mut v_inv = vec![None; self.n_points];
+        let mut ws: Vec<(usize, SMatrix<f64, C, 3>, SMatrix<f64, C, 3>)> = Vec::new();
+        for (i, vi) in v_inv.iter_mut().enumerate() {
+            let obs = &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]];
+            if obs.is_empty() {
+                continue;
+            }
+            let mut v = lz.v_blocks[i];
+            for a in 0..3 {
+                v[(a, a)] += lambda * self.clamp(lz.diag_p[i][a]);
+            }
+            let Some(chol) = v.cholesky() else {
+                continue;
+            };
+            let vinv = chol.inverse();
+            if !vinv.iter().all(|x| x.is_finite()) {
+                continue;
+            }
+            *vi = Some(vinv);
+            let gp = lz.grad_p[i];
+            ws.clear();
+            let mut wg = SMatrix::<f64, G, 3>::zeros();
+            for &k in obs {
+                let Some(l) = &lz.lin[k] else { continue };
+                let w = l.d_camera.transpose() * l.d_point;
+                let y = w * vinv;
+                ws.push((self.obs[k].camera, w, y));
+                if G > 0 {
+                    wg += l.d_global.transpose() * l.d_point;
+                }
+            }
+            for (j, (cj, _, yj)) in ws.iter().enumerate() {
+                let b = yj * gp;
+                for a in 0..C {
+                    rhs[cj * C + a] += b[a];
+                }
+                for (k, (ck, wk, yk)) in ws.iter().enumerate().take(j + 1) {
+                    if ck == cj {
+                        let mut blk = -(yj * wk.transpose());
+                        if k != j {
+                            blk -= yk * ws[j].1.transpose();
+                        }
+                        add_block(s_mat, cj * C, ck * C, &blk, true);
+                    } else {
+                        let blk = -(yj * wk.transpose());
+                        add_block(s_mat, cj * C, ck * C, &blk, false);
+                    }
+                }
+            }
+            if G > 0 {
+                let yg = wg * vinv;
+                let b = yg * gp;
+                for a in 0..G {
+                    rhs[gofs + a] += b[a];
+                }
+                for (cj, wj, _) in &ws {
+                    let blk = -(yg * wj.transpose());
+                    add_block(s_mat, gofs, cj * C, &blk, false);
+                }
+                let blk = -(yg * wg.transpose());
+                add_block(s_mat, gofs, gofs, &blk, true);
+            }
+        }
+        v_inv
+    }
+
+    /// Point steps from the camera step.
+    fn back_substitute(&self, lz: &Linearized<C, G>, v_inv: &[Option<Matrix3<f64>>], dc: &[f64]) -> Vec<Vector3<f64>> {
+        let gofs = self.n_cameras * C;
+        let dg = SVector::<f64, G>::from_fn(|a, _| dc[gofs + a]);
+        let mut dp = vec![Vector3::zeros(); self.n_points];
+        for (i, d) in dp.iter_mut().enumerate() {
+            let Some(vinv) = v_inv[i] else { continue };
+            let mut b = -lz.grad_p[i];
+            for &k in &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]] {
+                let Some(l) = &lz.lin[k] else { continue };
+                let c = self.obs[k].camera;
+                let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
+                // Wᵀ δc = J_pᵀ J_c δc
+                b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
+            }
+            *d = vinv * b;
+        }
+        dp
+    }
+
+    fn apply(
+        &self,
+        s: &BundleState<M::Camera, M::Global>,
+        dc: &[f64],
+        dp: &[Vector3<f64>],
+    ) -> BundleState<M::Camera, M::Global> {
+        let gofs = self.n_cameras * C;
+        let cameras = s
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(c, cam)| {
+                if self.model.camera_fixed(c) {
+                    cam.clone()
+                } else {
+                    let d = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
+                    self.model.camera_plus(cam, &d)
+                }
+            })
+            .collect();
+        let dg = SVector::<f64, G>::from_fn(|a, _| if self.free_global[a] { dc[gofs + a] } else { 0.0 });
+        let global = if G > 0 {
+            self.model.global_plus(&s.global, &dg)
+        } else {
+            s.global.clone()
+        };
+        let points = s.points.iter().zip(dp).map(|(p, d)| p + d).collect();
+        BundleState {
+            cameras,
+            global,
+            points,
+        }
+    }
+
+    fn covariances(&self, s: &BundleState<M::Camera, M::Global>) -> Vec<Option<Matrix3<f64>>> {
+        let lz = self.linearize(s);
+        let n = self.dim();
+        let mut s_mat = ProfileMatrix::new(n, &self.st.first);
+        let mut rhs = vec![0.0; n];
+        let v_inv = self.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
+        if s_mat.factor().is_err() {
+            return vec![None; self.n_points];
+        }
+        let gofs = self.n_cameras * C;
+        let mut out = vec![None; self.n_points];
+        let mut cols = vec![vec![0.0; n]; 3];
+        for (i, o) in out.iter_mut().enumerate() {
+            let Some(vinv) = v_inv[i] else { continue };
+            for col in cols.iter_mut() {
+                col.fill(0.0);
+            }
+            // B = W V⁻¹ (n × 3)
+            for &k in &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]] {
+                let Some(l) = &lz.lin[k] else { continue };
+                let c = self.obs[k].camera;
+                let bc = l.d_camera.transpose() * l.d_point * vinv;
+                let bg = l.d_global.transpose() * l.d_point * vinv;
+                for (b, col) in cols.iter_mut().enumerate() {
+                    for a in 0..C {
+                        col[c * C + a] += bc[(a, b)];
+                    }
+                    for a in 0..G {
+                        col[gofs + a] += bg[(a, b)];
+                    }
+                }
+            }
+            let b_mat = cols.clone();
+            for col in cols.iter_mut() {
+                s_mat.solve_in_place(col);
+            }
+            let mut cov = vinv;
+            for a in 0..3 {
+                for b in 0..3 {
+                    cov[(a, b)] += b_mat[a].iter().zip(&cols[b]).map(|(x, y)| x * y).sum::<f64>();
+                }
+            }
+            *o = Some(cov);
+        }
+        out
+    }
+}
+
+/// Adjust `state` in place to minimise the cost of `observations` under `model`.
+pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
+    model: &M,
+    state: &mut BundleState<M::Camera, M::Global>,
+    observations: &[Observation],
+    opts: &SolverOptions,
+) -> Result<SolverSummary, BaError> {
+    let start = Instant::now();
+    if observations.is_empty() {
+        return Err(BaError::Empty);
+    }
+    let n_cameras = state.cameras.len();
+    let n_points = state.points.len();
+    for (index, o) in observations.iter().enumerate() {
+        if o.camera >= n_cameras || o.point >= n_points {
+            return Err(BaError::IndexOutOfRange {
+                index,
+                camera: o.camera,
+                point: o.point,
+            });
+        }
+        if !o.observed.iter().all(|v| v.is_finite()) {
+            return Err(BaError::NonFinite {
+                what: "observation",
+                index,
+            });
+        }
+    }
+    if let Some(index) = state.points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(BaError::NonFinite { what: "point", index });
+    }
+    let active: Vec<bool> = observations
+        .iter()
+        .map(|o| {
+            model
+                .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+                .is_some_and(|r| r.iter().all(|v| v.is_finite()))
+        })
+        .collect();
+    let excluded_observations = active.iter().filter(|a| !**a).count();
+    let st = build_structure::<C, G>(n_cameras, n_points, observations, active);
+    let solver = Solver {
+        model,
+        obs: observations,
+        st,
+        opts: *opts,
+        n_cameras,
+        n_points,
+        free_global: model.global_free(),
+    };
+    let initial_cost = solver.cost(state).ok_or(BaError::InitialCostNotFinite)?;
+    let n = solver.dim();
+    let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
+    let mut rhs = vec![0.0; n];
+    let mut cost = initial_cost;
+    let mut lambda = 1.0 / opts.initial_trust_region_radius;
+    let mut nu = 2.0;
+    let mut iterations = 0;
+    let mut successful = 0;
+    let mut history = Vec::new();
+    let mut lz = solver.linearize(state);
+    let termination = loop {
+        let gmax = lz
+            .grad_c
+            .iter()
+            .copied()
+            .chain(lz.grad_p.iter().flat_map(|g| g.iter().copied()))
+            .fold(0.0f64, |m, g| m.max(g.abs()));
+        if gmax <= opts.gradient_tolerance {
+            break TerminationReason::GradientTolerance;
+        }
+        if iterations >= opts.max_iterations {
+            break TerminationReason::MaxIterations;
+        }
+        if lambda > 1e32 {
+            break TerminationReason::NoProgress;
+        }
+        iterations += 1;
+        let v_inv = solver.reduce(&lz, lambda, &mut s_mat, &mut rhs);
+        let step = match s_mat.factor() {
+            Ok(()) => {
+                let mut dc = rhs.clone();
+                s_mat.solve_in_place(&mut dc);
+                let dp = solver.back_substitute(&lz, &v_inv, &dc);
+                Some((dc, dp))
+            }
+            Err(_) => None,
+        };
+        let mut accepted = false;
+        if let Some((dc, dp)) = step {
+            // Predicted decrease ½ δᵀ(λ D δ − g).
+            let mut predicted = 0.0;
+            for (a, &d) in dc.iter().enumerate() {
+                let damp = if a < n_cameras * C {
+                    let c = a / C;
+                    if model.camera_fixed(c) { 0.0 } else { solver.clamp(lz.diag_c[a]) }
+                } else if solver.free_global[a - n_cameras * C] {
+                    solver.clamp(lz.diag_c[a])
+                } else {
+                    0.0
+                };
+                predicted += 0.5 * d * (lambda * damp * d - lz.grad_c[a]);
+            }
+            for (i, d) in dp.iter().enumerate() {
+                for a in 0..3 {
+                    predicted += 0.5 * d[a] * (lambda * solver.clamp(lz.diag_p[i][a]) * d[a] - lz.grad_p[i][a]);
+                }
+            }
+            let step_norm = (dc.iter().map(|x| x * x).sum::<f64>()
+                + dp.iter().map(|d| d.norm_squared()).sum::<f64>())
+            .sqrt();
+            let x_norm = state.points.iter().map(|p| p.norm_squared()).sum::<f64>().sqrt();
+            if step_norm <= opts.parameter_tolerance * (x_norm + opts.parameter_tolerance) {
+                history.push(cost);
+                break TerminationReason::ParameterTolerance;
+            }
+            let trial = solver.apply(state, &dc, &dp);
+            if let Some(new_cost) = solver.cost(&trial).filter(|_| predicted > 0.0) {
+                let rho = (cost - new_cost) / predicted;
+                if rho > opts.min_relative_decrease {
+                    accepted = true;
+                    let rel = (cost - new_cost) / cost.max(f64::MIN_POSITIVE);
+                    *state = trial;
+                    cost = new_cost;
+                    successful += 1;
+                    lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                    nu = 2.0;
+                    history.push(cost);
+                    if rel <= opts.function_tolerance {
+                        break TerminationReason::FunctionTolerance;
+                    }
+                    lz = solver.linearize(state);
+                }
+            }
+        }
+        if !accepted {
+            history.push(cost);
+            lambda *= nu;
+            nu *= 2.0;
+        }
+    };
+    let point_covariances = opts.point_covariance.then(|| solver.covariances(state));
+    Ok(SolverSummary {
+        initial_cost,
+        final_cost: cost,
+        iterations,
+        successful_iterations: successful,
+        termination,
+        wall_time_s: start.elapsed().as_secs_f64(),
+        excluded_observations,
+        cost_history: history,
+        point_covariances,
+    })
+}

@@ -1,0 +1,646 @@
+//! The whole geometric solve of one survey: span assignment → association of detections into spacer tracks →
+//! multi-view triangulation → survey bundle adjustment with pose priors → per-spacer positions with covariance.
+//!
+//! The types here are plain domain types (nalgebra, f64, local ENU metres about the session origin). The ingest
+//! side converts wire packets into [`SurveyInput`]; the span fitter consumes [`SurveySolution::spacers`].
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
+use sagscope_protocol::camera::CameraModel;
+
+use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
+use crate::ba::survey::{PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
+use crate::ba::{BundleModel, BundleState, Observation, RobustLoss, SolverOptions, solve};
+use crate::geometry::Pose;
+use crate::ledger::LedgerEnu;
+use crate::triangulate::{TriangulationGates, View, triangulate_robust};
+
+/// GNSS fix quality reported with a keyframe (MAVLink `GPS_FIX_TYPE` semantics).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FixType {
+    /// No position, or unknown.
+    #[default]
+    NoFix,
+    /// 2D or 3D autonomous fix.
+    Autonomous,
+    /// DGPS / SBAS.
+    Differential,
+    /// RTK float.
+    RtkFloat,
+    /// RTK fixed.
+    RtkFixed,
+}
+
+impl FixType {
+    /// From a MAVLink `GPS_FIX_TYPE` value (0..=8). Unknown values map to [`FixType::NoFix`].
+    pub fn from_mavlink(value: u8) -> Self {
+        match value {
+            2 | 3 => Self::Autonomous,
+            4 => Self::Differential,
+            5 => Self::RtkFloat,
+            6 => Self::RtkFixed,
+            _ => Self::NoFix,
+        }
+    }
+}
+
+/// Bit flags of a detection (as sent by the onboard).
+pub mod detection_flags {
+    /// The centroid lies in the 10 % image border (worst lens distortion).
+    pub const BORDER: u8 = 1 << 0;
+    /// The mask touches the image edge (centroid biased).
+    pub const TRUNCATED: u8 = 1 << 1;
+}
+
+/// One spacer detection in one keyframe.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// Observed (distorted) centroid, pixels, origin at the centre of the top-left pixel.
+    pub centroid_px: Vector2<f64>,
+    /// Segmenter confidence 0..=1.
+    pub score: f64,
+    /// Mask area in input pixels.
+    pub area_px: u32,
+    /// [`detection_flags`] bits.
+    pub flags: u8,
+}
+
+/// A keyframe: a camera pose prior and its detections.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Keyframe {
+    /// Onboard keyframe sequence number (unique within a session).
+    pub seq: u32,
+    /// Capture time, µs of autopilot boot time.
+    pub capture_time_us: u64,
+    /// Camera centre in the world (ENU) frame, metres.
+    pub centre_m: Vector3<f64>,
+    /// Rotation taking camera-frame (optical: x right, y down, z forward) vectors into the world (ENU) frame, as
+    /// reported (vehicle ∘ gimbal ∘ configured boresight).
+    pub world_from_camera: UnitQuaternion<f64>,
+    /// 1-σ of the camera centre per axis (E, N, U), metres.
+    pub sigma_position_m: Vector3<f64>,
+    /// 1-σ of the attitude about each camera axis, radians.
+    pub sigma_attitude_rad: Vector3<f64>,
+    /// GNSS fix quality.
+    pub fix_type: FixType,
+    /// Spacer detections.
+    pub detections: Vec<Detection>,
+}
+
+/// Everything the geometric solve needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurveyInput {
+    /// Camera intrinsics and distortion (the starting point when calibration refinement is on).
+    pub camera: CameraModel,
+    /// The boresight the onboard already applied (`gimbal-optical nominal ← camera`); informational, the solve
+    /// estimates a correction on top of the reported attitudes.
+    pub boresight: UnitQuaternion<f64>,
+    /// Keyframes in any order (sorted by capture time inside).
+    pub keyframes: Vec<Keyframe>,
+    /// Towers in the session's ENU frame.
+    pub ledger: LedgerEnu,
+}
+
+/// Loss applied to reprojection residuals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LossKind {
+    /// Plain least squares.
+    Squared,
+    /// Huber with the given scale in pixels.
+    Huber(f64),
+    /// Cauchy with the given scale in pixels.
+    Cauchy(f64),
+}
+
+/// Settings of [`solve_survey`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveConfig {
+    /// 1-σ of a centroid measurement, pixels (whitens the reprojection residuals).
+    pub sigma_centroid_px: f64,
+    /// Robust loss on whitened reprojection residuals (scale in σ units).
+    pub loss: LossKind,
+    /// Detections with a lower score are ignored.
+    pub min_score: f64,
+    /// Ignore detections flagged as in the image border.
+    pub drop_border: bool,
+    /// Triangulation gate: smallest angle between two rays of a track, degrees.
+    pub min_ray_angle_deg: f64,
+    /// Triangulation gate: smallest depth in front of every camera, metres.
+    pub min_depth_m: f64,
+    /// Triangulation / association gate: largest reprojection error, pixels.
+    pub max_reprojection_px: f64,
+    /// Association: largest distance of a spacer from its span's vertical plane, metres.
+    pub max_plane_offset_m: f64,
+    /// Association: gate on the closest approach of two rays of one spacer, metres.
+    pub association_gate_m: f64,
+    /// Association: gate between a track's projected seed and a detection, pixels (loose: attitude biases are
+    /// only removed by the adjustment).
+    pub association_gate_px: f64,
+    /// A gap across the span wider than this separates two phases, metres.
+    pub phase_gap_m: f64,
+    /// σ of the prior on the boresight correction (about zero), degrees.
+    pub sigma_boresight_deg: f64,
+    /// σ of the prior on focal length and principal point, pixels.
+    pub sigma_calibration_px: f64,
+    /// A spacer track needs at least this many views.
+    pub min_views: usize,
+    /// Refine a common boresight correction.
+    pub refine_boresight: bool,
+    /// Refine focal length and principal point.
+    pub refine_calibration: bool,
+    /// Largest number of bundle-adjustment iterations.
+    pub max_iterations: usize,
+}
+
+impl Default for SolveConfig {
+    fn default() -> Self {
+        Self {
+            sigma_centroid_px: 1.0,
+            loss: LossKind::Huber(3.0),
+            min_score: 0.3,
+            drop_border: false,
+            min_ray_angle_deg: 2.0,
+            min_depth_m: 1.0,
+            max_reprojection_px: 8.0,
+            max_plane_offset_m: 15.0,
+            association_gate_m: 1.5,
+            association_gate_px: 40.0,
+            phase_gap_m: 2.5,
+            sigma_boresight_deg: 3.0,
+            sigma_calibration_px: 30.0,
+            min_views: 3,
+            refine_boresight: true,
+            refine_calibration: false,
+            max_iterations: 50,
+        }
+    }
+}
+
+/// One recovered spacer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpacerEstimate {
+    /// Track id, unique within the solution.
+    pub id: usize,
+    /// Span index, from 1 (span k joins ledger towers k−1 and k, 0-based).
+    pub span: usize,
+    /// Phase index, 0-based, left to right as seen from the span's first tower looking at the second.
+    pub phase: usize,
+    /// Phase name from the ledger when it lists attachment heights for this phase.
+    pub phase_name: Option<String>,
+    /// Position in the world (ENU) frame, metres.
+    pub position_m: Vector3<f64>,
+    /// Covariance of `position_m`, m², from the reduced bundle-adjustment system.
+    pub covariance_m2: Matrix3<f64>,
+    /// Distance along the span from its first tower (horizontal), metres.
+    pub along_span_m: f64,
+    /// Signed horizontal offset from the tower-to-tower line, metres, positive to the right.
+    pub across_span_m: f64,
+    /// Number of keyframes that saw it.
+    pub n_views: usize,
+    /// RMS reprojection error of its observations after adjustment, pixels.
+    pub reprojection_rms_px: f64,
+    /// (keyframe seq, detection index) of every observation used.
+    pub observations: Vec<(u32, usize)>,
+}
+
+/// A refined keyframe pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefinedPose {
+    /// Keyframe sequence number.
+    pub seq: u32,
+    /// Camera centre, ENU metres.
+    pub centre_m: Vector3<f64>,
+    /// Refined camera attitude (includes the boresight correction).
+    pub world_from_camera: UnitQuaternion<f64>,
+}
+
+/// Counters and costs of a solve.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SolveStats {
+    /// Keyframes in the input.
+    pub n_keyframes: usize,
+    /// Detections considered (after score / border filtering).
+    pub n_detections: usize,
+    /// Detections assigned to a kept spacer track.
+    pub n_associated: usize,
+    /// Tracks dropped by the gates.
+    pub n_tracks_rejected: usize,
+    /// Bundle-adjustment iterations.
+    pub ba_iterations: usize,
+    /// Cost before adjustment (½ Σ ρ of whitened residuals, priors included).
+    pub initial_cost: f64,
+    /// Cost after adjustment.
+    pub final_cost: f64,
+    /// RMS reprojection error of all kept observations, pixels.
+    pub reprojection_rms_px: f64,
+    /// A-posteriori variance factor (2·cost / redundancy).
+    pub variance_factor: f64,
+    /// Wall time of the whole solve, seconds.
+    pub wall_time_s: f64,
+}
+
+/// Output of [`solve_survey`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurveySolution {
+    /// Recovered spacers, sorted by span, phase and along-span distance.
+    pub spacers: Vec<SpacerEstimate>,
+    /// Refined poses of the keyframes that took part, by capture time.
+    pub poses: Vec<RefinedPose>,
+    /// Estimated correction `reported camera ← true camera` applied to every reported attitude.
+    pub boresight_correction: UnitQuaternion<f64>,
+    /// Camera model after (optional) calibration refinement.
+    pub camera: CameraModel,
+    /// Counters and costs.
+    pub stats: SolveStats,
+}
+
+/// Why a survey could not be solved.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// The ledger has fewer than two towers, so there is no span.
+    #[error("the tower ledger has {towers} tower(s); at least two are needed for a span")]
+    NoSpans {
+        /// Towers in the ledger.
+        towers: usize,
+    },
+    /// No keyframe carried a usable detection.
+    #[error("no usable detections in {keyframes} keyframe(s)")]
+    NoDetections {
+        /// Keyframes in the input.
+        keyframes: usize,
+    },
+    /// Two keyframes share a sequence number.
+    #[error("duplicated keyframe seq {seq}")]
+    DuplicateKeyframe {
+        /// The repeated sequence number.
+        seq: u32,
+    },
+    /// A keyframe pose, σ or detection is not finite or not positive where it must be.
+    #[error("keyframe {seq}: invalid {what}")]
+    InvalidKeyframe {
+        /// Sequence number.
+        seq: u32,
+        /// Which field.
+        what: &'static str,
+    },
+    /// The camera model is not valid.
+    #[error("invalid camera model")]
+    InvalidCamera,
+    /// No spacer track passed the gates.
+    #[error("no spacer track passed the gates ({rejected} rejected)")]
+    NoTracks {
+        /// Tracks rejected.
+        rejected: usize,
+    },
+    /// A configuration value is not usable.
+    #[error("bad configuration value {name}")]
+    BadConfig {
+        /// Which.
+        name: &'static str,
+    },
+    /// The bundle adjustment failed.
+    #[error("bundle adjustment failed: {0}")]
+    Adjustment(#[from] crate::ba::BaError),
+}
+
+/// Solve a survey: associate, triangulate, bundle-adjust, and place every spacer on its span and phase.
+pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolution, SolveError> {
+    let start = Instant::now();
+    validate(input)?;
+    let camera = input.camera;
+    // Keyframes by capture time, usable detections only.
+    let mut order: Vec<usize> = (0..input.keyframes.len()).collect();
+    order.sort_by_key(|&k| (input.keyframes[k].capture_time_us, input.keyframes[k].seq));
+    let mut frames = Vec::with_capacity(order.len());
+    let mut det_index: Vec<Vec<usize>> = Vec::with_capacity(order.len());
+    for &k in &order {
+        let kf = &input.keyframes[k];
+        let mut dets = Vec::new();
+        let mut idx = Vec::new();
+        for (d, det) in kf.detections.iter().enumerate() {
+            let usable = det.score >= cfg.min_score
+                && det.centroid_px.iter().all(|v| v.is_finite())
+                && !(cfg.drop_border && det.flags & detection_flags::BORDER != 0);
+            if usable {
+                dets.push(det.centroid_px);
+                idx.push(d);
+            }
+        }
+        frames.push(FrameDetections {
+            pose: Pose {
+                world_from_camera: kf.world_from_camera,
+                centre_m: kf.centre_m,
+            },
+            detections: dets,
+        });
+        det_index.push(idx);
+    }
+    let n_detections: usize = frames.iter().map(|f| f.detections.len()).sum();
+    if n_detections == 0 {
+        return Err(SolveError::NoDetections {
+            keyframes: input.keyframes.len(),
+        });
+    }
+    let assoc_cfg = AssociationConfig {
+        gate_m: cfg.association_gate_m,
+        cluster_radius_m: cfg.association_gate_m.max(0.2) * 0.75,
+        min_ray_angle_deg: cfg.min_ray_angle_deg,
+        min_depth_m: cfg.min_depth_m,
+        max_plane_offset_m: cfg.max_plane_offset_m,
+        assign_gate_px: cfg.association_gate_px,
+        min_views: cfg.min_views,
+        ..AssociationConfig::default()
+    };
+    let assoc = associate(&camera, &frames, &input.ledger, &assoc_cfg).map_err(|e| match e {
+        AssociateError::NoSpans => SolveError::NoSpans {
+            towers: input.ledger.towers.len(),
+        },
+        AssociateError::NonFinitePose { frame } => SolveError::InvalidKeyframe {
+            seq: input.keyframes[order[frame]].seq,
+            what: "pose",
+        },
+        AssociateError::BadParameter { name } => SolveError::BadConfig { name },
+    })?;
+    // First triangulation with the pose priors; the loose association gate, as attitude biases are only
+    // removed by the adjustment.
+    let loose = TriangulationGates {
+        min_ray_angle_deg: cfg.min_ray_angle_deg,
+        min_depth_m: cfg.min_depth_m,
+        max_reprojection_px: cfg.association_gate_px,
+        max_iterations: 10,
+        sigma_px: cfg.sigma_centroid_px,
+    };
+    let mut tracks: Vec<(usize, Vec<(usize, usize)>, Vector3<f64>)> = Vec::new();
+    let mut rejected = 0;
+    for t in &assoc.tracks {
+        let views: Vec<View> = t
+            .members
+            .iter()
+            .map(|&(f, d)| View {
+                pose: frames[f].pose,
+                observed_px: frames[f].detections[d],
+            })
+            .collect();
+        match triangulate_robust(&camera, &views, &loose, cfg.min_views) {
+            Ok((tri, kept)) => tracks.push((t.span, kept.iter().map(|&i| t.members[i]).collect(), tri.position_m)),
+            Err(_) => rejected += 1,
+        }
+    }
+    if tracks.is_empty() {
+        return Err(SolveError::NoTracks {
+            rejected: rejected + assoc.seeds.saturating_sub(assoc.tracks.len()),
+        });
+    }
+    // Bundle adjustment over the keyframes that see a track.
+    let mut used_frames: Vec<usize> = tracks.iter().flat_map(|t| t.1.iter().map(|m| m.0)).collect();
+    used_frames.sort_unstable();
+    used_frames.dedup();
+    // Cameras ordered along the line keep the reduced camera system banded even when passes fly back and forth.
+    used_frames.sort_by(|&a, &b| {
+        let ca = input.ledger.chainage_m(&frames[a].pose.centre_m);
+        let cb = input.ledger.chainage_m(&frames[b].pose.centre_m);
+        ca.total_cmp(&cb).then(a.cmp(&b))
+    });
+    let cam_of_frame: std::collections::HashMap<usize, usize> =
+        used_frames.iter().enumerate().map(|(c, &f)| (f, c)).collect();
+    let mut observations = Vec::new();
+    let mut obs_member = Vec::new();
+    for (p, (_, members, _)) in tracks.iter().enumerate() {
+        for &(f, d) in members {
+            observations.push(Observation {
+                camera: cam_of_frame[&f],
+                point: p,
+                observed: frames[f].detections[d],
+            });
+            obs_member.push((f, d));
+        }
+    }
+    let priors = used_frames
+        .iter()
+        .map(|&f| {
+            let kf = &input.keyframes[order[f]];
+            PosePrior {
+                world_from_camera: kf.world_from_camera,
+                centre_m: kf.centre_m,
+                sigma_attitude_rad: kf.sigma_attitude_rad,
+                sigma_position_m: kf.sigma_position_m,
+            }
+        })
+        .collect::<Vec<_>>();
+    let model = SurveyModel {
+        camera,
+        sigma_px: cfg.sigma_centroid_px,
+        priors,
+        sigma_boresight_rad: cfg.sigma_boresight_deg.to_radians(),
+        sigma_calibration_px: cfg.sigma_calibration_px,
+        refine_boresight: cfg.refine_boresight,
+        refine_calibration: cfg.refine_calibration,
+    };
+    let mut state = BundleState {
+        cameras: model
+            .priors
+            .iter()
+            .map(|p| SurveyCamera {
+                world_from_camera: p.world_from_camera,
+                centre_m: p.centre_m,
+            })
+            .collect(),
+        global: SurveyGlobal::from_camera(&camera),
+        points: tracks.iter().map(|t| t.2).collect(),
+    };
+    let loss = match cfg.loss {
+        LossKind::Squared => RobustLoss::Squared,
+        LossKind::Huber(k) => RobustLoss::Huber(k),
+        LossKind::Cauchy(k) => RobustLoss::Cauchy(k),
+    };
+    let opts = SolverOptions {
+        max_iterations: cfg.max_iterations,
+        loss,
+        point_covariance: false,
+        ..SolverOptions::default()
+    };
+    let first = solve(&model, &mut state, &observations, &opts)?;
+    // Drop observations beyond the strict gate, then adjust again with covariances.
+    let keep: Vec<bool> = observations
+        .iter()
+        .map(|o| {
+            model
+                .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+                .is_some_and(|r| r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px)
+        })
+        .collect();
+    let mut per_point = vec![0usize; tracks.len()];
+    for (o, k) in observations.iter().zip(&keep) {
+        if *k {
+            per_point[o.point] += 1;
+        }
+    }
+    let kept_obs: Vec<Observation> = observations
+        .iter()
+        .zip(&keep)
+        .filter(|(o, k)| **k && per_point[o.point] >= cfg.min_views)
+        .map(|(o, _)| *o)
+        .collect();
+    let kept_member: Vec<(usize, usize)> = obs_member
+        .iter()
+        .zip(observations.iter().zip(&keep))
+        .filter(|(_, (o, k))| **k && per_point[o.point] >= cfg.min_views)
+        .map(|(m, _)| *m)
+        .collect();
+    if kept_obs.is_empty() {
+        return Err(SolveError::NoTracks {
+            rejected: rejected + tracks.len(),
+        });
+    }
+    let final_opts = SolverOptions {
+        point_covariance: true,
+        ..opts
+    };
+    let second = solve(&model, &mut state, &kept_obs, &final_opts)?;
+    let covariances = second.point_covariances.clone().unwrap_or_default();
+    // Per-point residuals.
+    let mut sq = vec![0.0f64; tracks.len()];
+    let mut members: Vec<Vec<(u32, usize)>> = vec![Vec::new(); tracks.len()];
+    let mut total_sq = 0.0;
+    for (o, &(f, d)) in kept_obs.iter().zip(&kept_member) {
+        let r = model
+            .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+            .map(|r| r.norm_squared() * cfg.sigma_centroid_px * cfg.sigma_centroid_px)
+            .unwrap_or(f64::NAN);
+        sq[o.point] += r;
+        total_sq += r;
+        members[o.point].push((input.keyframes[order[f]].seq, det_index[f][d]));
+    }
+    let mut spacers = Vec::new();
+    for (p, (span_hint, _, _)) in tracks.iter().enumerate() {
+        let n_views = members[p].len();
+        if n_views < cfg.min_views {
+            rejected += 1;
+            continue;
+        }
+        let position_m = state.points[p];
+        let coord = input
+            .ledger
+            .assign_span(&position_m, assoc_cfg.span_margin_m, cfg.max_plane_offset_m)
+            .or_else(|| input.ledger.span_coord(*span_hint, &position_m));
+        let Some(coord) = coord else {
+            rejected += 1;
+            continue;
+        };
+        spacers.push(SpacerEstimate {
+            id: 0,
+            span: coord.span,
+            phase: 0,
+            phase_name: None,
+            position_m,
+            covariance_m2: covariances.get(p).copied().flatten().unwrap_or(Matrix3::from_diagonal_element(f64::NAN)),
+            along_span_m: coord.along_m,
+            across_span_m: coord.across_m,
+            n_views,
+            reprojection_rms_px: (sq[p] / n_views as f64).sqrt(),
+            observations: std::mem::take(&mut members[p]),
+        });
+    }
+    assign_phases(&mut spacers, &input.ledger, cfg.phase_gap_m);
+    let poses = used_frames
+        .iter()
+        .zip(&state.cameras)
+        .map(|(&f, c)| RefinedPose {
+            seq: input.keyframes[order[f]].seq,
+            centre_m: c.centre_m,
+            world_from_camera: c.world_from_camera * state.global.boresight,
+        })
+        .collect();
+    let n_obs = kept_obs.len();
+    let n_free_global = model.global_free().iter().filter(|f| **f).count();
+    let redundancy = (2 * n_obs + 6 * used_frames.len() + 6) as f64
+        - (6 * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
+    let stats = SolveStats {
+        n_keyframes: input.keyframes.len(),
+        n_detections,
+        n_associated: n_obs,
+        n_tracks_rejected: rejected,
+        ba_iterations: first.iterations + second.iterations,
+        initial_cost: first.initial_cost,
+        final_cost: second.final_cost,
+        reprojection_rms_px: (total_sq / n_obs as f64).sqrt(),
+        variance_factor: if redundancy > 0.0 { 2.0 * second.final_cost / redundancy } else { f64::NAN },
+        wall_time_s: start.elapsed().as_secs_f64(),
+    };
+    Ok(SurveySolution {
+        spacers,
+        poses,
+        boresight_correction: state.global.boresight,
+        camera: state.global.camera(&camera),
+        stats,
+    })
+}
+
+/// Split each span's spacers into phases by their across-span offset (a gap wider than `gap_m` starts a new
+/// phase), number them left to right, name them from the ledger when the counts agree, and sort.
+fn assign_phases(spacers: &mut [SpacerEstimate], ledger: &LedgerEnu, gap_m: f64) {
+    spacers.sort_by(|a, b| a.span.cmp(&b.span).then(a.across_span_m.total_cmp(&b.across_span_m)));
+    let mut i = 0;
+    while i < spacers.len() {
+        let span = spacers[i].span;
+        let mut j = i;
+        while j < spacers.len() && spacers[j].span == span {
+            j += 1;
+        }
+        let mut phase = 0;
+        for k in i..j {
+            if k > i && spacers[k].across_span_m - spacers[k - 1].across_span_m > gap_m {
+                phase += 1;
+            }
+            spacers[k].phase = phase;
+        }
+        let names = ledger.phase_names(span);
+        if names.len() == phase + 1 {
+            for s in &mut spacers[i..j] {
+                s.phase_name = Some(names[s.phase].clone());
+            }
+        }
+        i = j;
+    }
+    spacers.sort_by(|a, b| {
+        (a.span, a.phase)
+            .cmp(&(b.span, b.phase))
+            .then(a.along_span_m.total_cmp(&b.along_span_m))
+    });
+    for (id, s) in spacers.iter_mut().enumerate() {
+        s.id = id;
+    }
+}
+
+fn validate(input: &SurveyInput) -> Result<(), SolveError> {
+    if !input.camera.is_valid() {
+        return Err(SolveError::InvalidCamera);
+    }
+    if input.ledger.n_spans() == 0 {
+        return Err(SolveError::NoSpans {
+            towers: input.ledger.towers.len(),
+        });
+    }
+    let mut seqs: Vec<u32> = input.keyframes.iter().map(|k| k.seq).collect();
+    seqs.sort_unstable();
+    if let Some(w) = seqs.windows(2).find(|w| w[0] == w[1]) {
+        return Err(SolveError::DuplicateKeyframe { seq: w[0] });
+    }
+    for kf in &input.keyframes {
+        let bad = |what| SolveError::InvalidKeyframe { seq: kf.seq, what };
+        if !kf.centre_m.iter().all(|v| v.is_finite()) {
+            return Err(bad("centre_m"));
+        }
+        if !kf.world_from_camera.coords.iter().all(|v| v.is_finite()) {
+            return Err(bad("world_from_camera"));
+        }
+        if !kf.sigma_position_m.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return Err(bad("sigma_position_m"));
+        }
+        if !kf.sigma_attitude_rad.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return Err(bad("sigma_attitude_rad"));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,42 @@
+//! The bundle adjuster on real BAL data (Snavely camera), checked against Ceres Solver's results.
+//!
+//! `dubrovnik-3-7` runs in every test build; `problem-49-7776` (the acceptance target, final cost ≤ 1.3345e4)
+//! runs in about a second in release but longer in debug, so it is `#[ignore]`d here and also run by the bench:
+//! `cargo test -p sagscope-companion --release --test geometry_bal -- --ignored`.
+
+use std::path::PathBuf;
+
+use sagscope_companion::bal::{BalOptions, BalProblem, solve_file, solve_problem};
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/bal").join(name)
+}
+
+#[test]
+fn dubrovnik_3_7_converges() {
+    let path = data("dubrovnik-3-7-pre.txt");
+    let text = std::fs::read_to_string(&path).expect("BAL fixture present");
+    let mut problem = BalProblem::parse(&text).unwrap();
+    assert_eq!((problem.cameras.len(), problem.points.len(), problem.observations.len()), (3, 7, 19));
+    let report = solve_problem(&mut problem, &BalOptions::default()).unwrap();
+    println!("{report}");
+    assert!(report.final_cost < report.initial_cost * 0.5, "{report}");
+    assert!(report.final_cost.is_finite());
+    // Residual RMS after adjustment is sub-pixel-ish on this subset.
+    let rms = (2.0 * report.final_cost / 19.0 / 2.0).sqrt();
+    assert!(rms < 2.0, "rms {rms}");
+}
+
+#[test]
+fn missing_file_is_an_error() {
+    assert!(solve_file(data("no-such-file.txt"), &BalOptions::default()).is_err());
+}
+
+#[test]
+#[ignore = "slow in debug; run with --release --ignored (also in the geometry bench)"]
+fn problem_49_7776_reaches_ceres_cost() {
+    let report = solve_file(data("problem-49-7776-pre.txt"), &BalOptions::default()).unwrap();
+    println!("{report}");
+    assert!((report.initial_cost - 8.509125e5).abs() < 1.0, "{report}");
+    assert!(report.final_cost <= 1.3345e4, "{report}");
+}
