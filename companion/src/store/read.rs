@@ -49,7 +49,8 @@ impl Store {
         finish_session(raw)
     }
 
-    /// Keyframes of a session (over all its streams) with their detections, in capture-time order.
+    /// Keyframes of a session (over all its streams, without repeats) with their detections, in
+    /// capture-time order.
     pub fn keyframes(&self, session: SessionId) -> Result<Vec<KeyframeRecord>, StoreError> {
         let mut frames: Vec<KeyframeRecord> = Vec::new();
         let mut index = std::collections::HashMap::new();
@@ -61,10 +62,16 @@ impl Store {
              WHERE s.session_id = ?1 ORDER BY k.capture_time_us, s.epoch, k.frame_id",
         )?;
         let mut rows = stmt.query(params![session])?;
+        // A keyframe re-sent from the spool after an onboard restart arrives under a new epoch: the same
+        // (frame_id, capture time) within a session is one keyframe (the first stream's copy is kept).
+        let mut seen = std::collections::HashSet::new();
         while let Some(r) = rows.next()? {
             let id: i64 = r.get(0)?;
-            index.insert(id, frames.len());
-            frames.push(keyframe_row(r)?);
+            let frame = keyframe_row(r)?;
+            if seen.insert((frame.frame_id, frame.capture_time_us)) {
+                index.insert(id, frames.len());
+                frames.push(frame);
+            }
         }
         let mut stmt = self.conn.prepare_cached(
             "SELECT d.keyframe_id, d.u_px, d.v_px, d.area_px, d.score, d.flags
@@ -143,7 +150,8 @@ impl Store {
                 "SELECT COUNT(*) FROM packets p JOIN streams s ON p.stream_id = s.id WHERE s.session_id = ?1",
             )?,
             keyframes: count(
-                "SELECT COUNT(*) FROM keyframes k JOIN streams s ON k.stream_id = s.id WHERE s.session_id = ?1",
+                "SELECT COUNT(*) FROM (SELECT DISTINCT k.frame_id, k.capture_time_us FROM keyframes k
+                 JOIN streams s ON k.stream_id = s.id WHERE s.session_id = ?1)",
             )?,
             detections: count(
                 "SELECT COUNT(*) FROM detections d JOIN keyframes k ON d.keyframe_id = k.id

@@ -108,6 +108,8 @@ pub enum PacketContent {
     Status(StatusRecord),
     /// Valid but carrying nothing the store decodes further; still stored raw.
     Other,
+    /// Delivered by the reliability layer (so acknowledged) but not decodable; kept raw for forensics.
+    Invalid,
 }
 
 impl PacketContent {
@@ -118,6 +120,7 @@ impl PacketContent {
             PacketContent::Keyframe(_) => "keyframe",
             PacketContent::Status(_) => "status",
             PacketContent::Other => "other",
+            PacketContent::Invalid => "invalid",
         }
     }
 }

@@ -80,7 +80,7 @@ impl Store {
                     }
                 }
                 PacketContent::Status(status) => put_status(&tx, stream, packet.seq, status)?,
-                PacketContent::Other => {}
+                PacketContent::Other | PacketContent::Invalid => {}
             }
         }
         tx.commit()?;

@@ -1,0 +1,232 @@
+//! Ground settings file (TOML), shared by `serve` and `replay`, so a survey can be re-solved offline with
+//! other settings. Every key is optional; missing keys take the defaults.
+//!
+//! ```toml
+//! [service]
+//! system_id = 255          # the ground's MAVLink identity
+//! component_id = 190
+//! durability = "full"      # or "normal" (survives kill -9, not power loss)
+//! batch_max_messages = 256
+//! batch_max_delay_ms = 5
+//! feedback_tick_ms = 20
+//! solve_interval_s = 2.0
+//!
+//! [solve]                  # the geometry solve (crate::solve::SolveConfig)
+//! sigma_centroid_px = 1.0
+//! huber_px = 3.0           # robust loss scale; cauchy_px instead selects Cauchy
+//! min_score = 0.3
+//! max_iterations = 50
+//! refine_boresight = true
+//!
+//! [span]                   # the span fit (crate::span::SpanConfig, same keys)
+//! min_spacers = 3
+//! ```
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::solve::{LossKind, SolveConfig};
+use crate::span::SpanConfig;
+use crate::store::Durability;
+
+/// A settings file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("invalid settings: {0}")]
+    Toml(#[from] toml::de::Error),
+    #[error("invalid setting {key}: {reason}")]
+    Invalid { key: &'static str, reason: String },
+}
+
+/// Service settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceSettings {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub durability: Durability,
+    pub batch_max_messages: usize,
+    pub batch_max_delay_ms: u64,
+    pub feedback_tick_ms: u64,
+    pub solve_interval_s: f64,
+}
+
+impl Default for ServiceSettings {
+    fn default() -> Self {
+        Self {
+            system_id: 255,
+            component_id: 190,
+            durability: Durability::Full,
+            batch_max_messages: 256,
+            batch_max_delay_ms: 5,
+            feedback_tick_ms: 20,
+            solve_interval_s: 2.0,
+        }
+    }
+}
+
+/// Geometry solve settings (a serde mirror of [`SolveConfig`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolveSettings {
+    pub sigma_centroid_px: f64,
+    pub huber_px: Option<f64>,
+    pub cauchy_px: Option<f64>,
+    pub min_score: f64,
+    pub drop_border: bool,
+    pub min_ray_angle_deg: f64,
+    pub min_depth_m: f64,
+    pub max_reprojection_px: f64,
+    pub max_plane_offset_m: f64,
+    pub association_gate_m: f64,
+    pub min_views: usize,
+    pub refine_boresight: bool,
+    pub refine_calibration: bool,
+    pub max_iterations: usize,
+}
+
+impl Default for SolveSettings {
+    fn default() -> Self {
+        let d = SolveConfig::default();
+        let (huber_px, cauchy_px) = match d.loss {
+            LossKind::Huber(s) => (Some(s), None),
+            LossKind::Cauchy(s) => (None, Some(s)),
+            LossKind::Squared => (None, None),
+        };
+        Self {
+            sigma_centroid_px: d.sigma_centroid_px,
+            huber_px,
+            cauchy_px,
+            min_score: d.min_score,
+            drop_border: d.drop_border,
+            min_ray_angle_deg: d.min_ray_angle_deg,
+            min_depth_m: d.min_depth_m,
+            max_reprojection_px: d.max_reprojection_px,
+            max_plane_offset_m: d.max_plane_offset_m,
+            association_gate_m: d.association_gate_m,
+            min_views: d.min_views,
+            refine_boresight: d.refine_boresight,
+            refine_calibration: d.refine_calibration,
+            max_iterations: d.max_iterations,
+        }
+    }
+}
+
+impl SolveSettings {
+    /// The solve configuration; Cauchy wins when both loss scales are given.
+    pub fn to_config(&self) -> SolveConfig {
+        let loss = match (self.cauchy_px, self.huber_px) {
+            (Some(s), _) => LossKind::Cauchy(s),
+            (None, Some(s)) => LossKind::Huber(s),
+            (None, None) => LossKind::Squared,
+        };
+        SolveConfig {
+            sigma_centroid_px: self.sigma_centroid_px,
+            loss,
+            min_score: self.min_score,
+            drop_border: self.drop_border,
+            min_ray_angle_deg: self.min_ray_angle_deg,
+            min_depth_m: self.min_depth_m,
+            max_reprojection_px: self.max_reprojection_px,
+            max_plane_offset_m: self.max_plane_offset_m,
+            association_gate_m: self.association_gate_m,
+            min_views: self.min_views,
+            refine_boresight: self.refine_boresight,
+            refine_calibration: self.refine_calibration,
+            max_iterations: self.max_iterations,
+            ..SolveConfig::default()
+        }
+    }
+}
+
+/// The whole settings file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundSettings {
+    pub service: ServiceSettings,
+    pub solve: SolveSettings,
+    pub span: SpanConfig,
+}
+
+impl GroundSettings {
+    /// Parses TOML text and checks the values.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let settings: Self = toml::from_str(text)?;
+        settings.validate()?;
+        Ok(settings)
+    }
+
+    /// Reads and parses a settings file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text)
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let s = &self.service;
+        if s.batch_max_messages == 0 {
+            return Err(ConfigError::Invalid {
+                key: "service.batch_max_messages",
+                reason: "must be at least 1".into(),
+            });
+        }
+        if !(s.solve_interval_s.is_finite() && s.solve_interval_s >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "service.solve_interval_s",
+                reason: format!(
+                    "{} is not a non-negative number of seconds",
+                    s.solve_interval_s
+                ),
+            });
+        }
+        if s.feedback_tick_ms == 0 {
+            return Err(ConfigError::Invalid {
+                key: "service.feedback_tick_ms",
+                reason: "must be at least 1".into(),
+            });
+        }
+        let v = &self.solve;
+        for (key, value) in [
+            ("solve.sigma_centroid_px", v.sigma_centroid_px),
+            ("solve.max_reprojection_px", v.max_reprojection_px),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ConfigError::Invalid {
+                    key,
+                    reason: format!("{value} is not a positive number"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_and_bad_values_are_refused() {
+        let s = GroundSettings::from_toml("").unwrap();
+        assert_eq!(s, GroundSettings::default());
+        assert_eq!(s.solve.to_config(), SolveConfig::default());
+        let s = GroundSettings::from_toml(
+            "[service]\ndurability = \"normal\"\n[solve]\ncauchy_px = 2.0\n",
+        )
+        .unwrap();
+        assert_eq!(s.service.durability, Durability::Normal);
+        assert_eq!(s.solve.to_config().loss, LossKind::Cauchy(2.0));
+        assert!(GroundSettings::from_toml("[service]\nbatch_max_messages = 0\n").is_err());
+        assert!(GroundSettings::from_toml("[service]\nno_such_key = 1\n").is_err());
+        assert!(GroundSettings::from_toml("[solve]\nsigma_centroid_px = -1.0\n").is_err());
+    }
+}

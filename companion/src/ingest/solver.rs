@@ -1,0 +1,81 @@
+//! The solve step of the ground loop, behind a small trait so the service and replay drive any solver:
+//! the real one (geometry + span fit) or a test double.
+
+use crate::store::{KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store, StoreError};
+
+/// What one solve of a session produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveOutcome {
+    /// Span × phase results (contract 4 columns).
+    pub spans: Vec<SpanRecord>,
+    /// Free-form counters and costs of the solve (stored with the solution).
+    pub summary: serde_json::Value,
+}
+
+/// A solve failure that is not the store's: reported, stored nowhere, retried on the next update.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct SolverError(pub String);
+
+/// Turns the stored keyframes of a session into span results.
+pub trait SurveySolver: Send {
+    /// Settings to store with each solution (so a solution says how it was made).
+    fn settings(&self) -> serde_json::Value;
+
+    /// Solves one session from all its keyframes (capture-time order, without repeats).
+    fn solve(
+        &mut self,
+        session: &SessionRecord,
+        keyframes: &[KeyframeRecord],
+    ) -> Result<SolveOutcome, SolverError>;
+}
+
+/// A stored solution and what made it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSolution {
+    pub session: SessionRecord,
+    pub solution_id: i64,
+    pub n_keyframes: u32,
+    pub outcome: SolveOutcome,
+}
+
+/// Why [`solve_session`] did not produce a solution.
+#[derive(Debug, thiserror::Error)]
+pub enum SolveSessionError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("session {session}: {source}")]
+    Solver {
+        session: SessionId,
+        source: SolverError,
+    },
+}
+
+/// Loads a session's keyframes, solves and stores the solution. `now_unix_ms` stamps the solution.
+pub fn solve_session(
+    store: &mut Store,
+    session: SessionId,
+    solver: &mut dyn SurveySolver,
+    now_unix_ms: i64,
+) -> Result<SessionSolution, SolveSessionError> {
+    let record = store.session(session)?;
+    let keyframes = store.keyframes(session)?;
+    let outcome = solver
+        .solve(&record, &keyframes)
+        .map_err(|source| SolveSessionError::Solver { session, source })?;
+    let n_keyframes = u32::try_from(keyframes.len()).unwrap_or(u32::MAX);
+    let solution_id = store.insert_solution(
+        Some(session),
+        now_unix_ms,
+        n_keyframes,
+        &solver.settings(),
+        &outcome.summary,
+        &outcome.spans,
+    )?;
+    Ok(SessionSolution {
+        session: record,
+        solution_id,
+        n_keyframes,
+        outcome,
+    })
+}
