@@ -65,7 +65,7 @@ pub enum ReassembleError {
         len: usize,
     },
     /// Longer than a TUNNEL payload.
-    #[error("datagram of {len} bytes is longer than {TUNNEL_PAYLOAD_LEN}")]
+    #[error("datagram of {len} bytes is longer than {max}", max = TUNNEL_PAYLOAD_LEN)]
     TooLong {
         /// Length received.
         len: usize,
@@ -77,7 +77,7 @@ pub enum ReassembleError {
         bits: u8,
     },
     /// Fragment count above [`MAX_FRAGMENTS`].
-    #[error("fragment count {count} exceeds {MAX_FRAGMENTS}")]
+    #[error("fragment count {count} exceeds {max}", max = MAX_FRAGMENTS)]
     TooManyFragments {
         /// Count found.
         count: u8,
@@ -91,7 +91,7 @@ pub enum ReassembleError {
         count: u8,
     },
     /// A non-final fragment that is not exactly [`MAX_CHUNK_LEN`] long.
-    #[error("fragment {index} carries {len} bytes; non-final fragments carry {MAX_CHUNK_LEN}")]
+    #[error("fragment {index} carries {len} bytes; non-final fragments carry {max}", max = MAX_CHUNK_LEN)]
     BadChunkLength {
         /// Index of the fragment.
         index: u8,
@@ -115,7 +115,7 @@ pub enum FragmentError {
     #[error("cannot fragment an empty message")]
     Empty,
     /// Longer than [`MAX_PACKET_LEN`].
-    #[error("message of {len} bytes exceeds {MAX_PACKET_LEN}")]
+    #[error("message of {len} bytes exceeds {max}", max = MAX_PACKET_LEN)]
     TooLong {
         /// Length given.
         len: usize,
