@@ -157,8 +157,9 @@ pub struct SpanFrame {
     pub y_axis_enu: [f64; 3],
     /// Unit plane normal, ENU.
     pub normal_enu: [f64; 3],
-    /// Wind swing angle of the plane from vertical about the line, degrees; positive = bottom of the curve
-    /// displaced to the left of the direction A→B.
+    /// Wind swing angle φ of the plane from vertical about the line, degrees. The plane's y axis is
+    /// `cos φ·up + sin φ·left` (left = up × (A→B)): positive φ = the sagging conductor blown to the right of
+    /// the direction A→B.
     pub swing_angle_deg: f64,
     /// 1σ of the swing angle, degrees (0 when not estimated).
     pub swing_sigma_deg: f64,
