@@ -32,7 +32,7 @@ from sagseg.model import SagSeg, count_params, export_onnx, macs_per_input_pixel
 from sagseg.modelcard import write_model_card  # noqa: E402
 from sagseg.quantize import quantize  # noqa: E402
 
-CLASS_WEIGHTS = torch.tensor([1.0, 3.0, 6.0])
+CLASS_WEIGHTS = torch.tensor([1.0, 2.0, 3.0])
 
 
 def sha256(path: Path) -> str:
@@ -94,7 +94,7 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
     steps_per_epoch = n // batch
     total_steps = steps_per_epoch * max_epochs
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
-    max_lr = 3e-3
+    max_lr = 4e-3
     model = model.to(memory_format=torch.channels_last)
     model.train()
     t0 = time.time()
@@ -157,6 +157,30 @@ def write_fixtures(fixdir: Path, test: dict, int8_path: Path, fp32_path: Path, c
     return manifest
 
 
+def write_frame_fixture(fixdir: Path, test: dict, cols: int = 4, rows: int = 2) -> dict:
+    """A mosaic of held-out tiles with spacers, as a small 'frame' for the Rust detection test,
+    with the centres of the spacers that lie wholly inside their tile."""
+    has = [i for i in range(len(test["images"])) if (test["classes"][i] == 2).any()]
+    pick = has[-cols * rows :]
+    t = test["images"].shape[1]
+    frame = np.zeros((rows * t, cols * t, 3), np.uint8)
+    truth = []
+    for k, i in enumerate(pick):
+        r, c = divmod(k, cols)
+        frame[r * t : (r + 1) * t, c * t : (c + 1) * t] = test["images"][i]
+        inst = test["instances"][i]
+        for ti, x, y, kk in test["centres"][test["centres"][:, 0] == i]:
+            m = inst == int(kk)
+            if m.sum() < 40 or m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
+                continue
+            truth.append(dict(x_px=float(x + c * t), y_px=float(y + r * t)))
+    Image.fromarray(frame).save(fixdir / "frame00.png", optimize=True)
+    spec = dict(width_px=cols * t, height_px=rows * t, spacers=truth,
+                note="mosaic of held-out test tiles; spacers wholly inside their tile")
+    (fixdir / "frame00.truth.json").write_text(json.dumps(spec, indent=1) + "\n")
+    return spec
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke run: tiny data, one short epoch")
@@ -205,6 +229,7 @@ def main():
     tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop)
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)
+    torch.save(model.state_dict(), args.data / "sagseg.pt")
 
     out = args.models if not args.quick else args.data
     out.mkdir(parents=True, exist_ok=True)
@@ -221,6 +246,7 @@ def main():
     log(f"fp32: {m32}")
     log(f"int8: {m8}")
     manifest = write_fixtures(out / "fixtures", test_set, int8, fp32, 4 if not args.quick else 2)
+    write_frame_fixture(out / "fixtures", test_set)
     metrics = dict(
         source=src, model=info, training=tr, quantization=qinfo, fp32=m32, int8=m8,
         data=dict(n_train=len(train_set["images"]), n_test=len(test_set["images"]), tile=args.tile,

@@ -108,7 +108,10 @@ def load_sim_dir(d: Path) -> dict:
                 if len(xs) == 0:
                     continue
                 cx, cy = xs.mean(), ys.mean()
-            centres.append((i, float(cx), float(cy), k))
+            # Spacers mostly outside the tile or occluded count for AP (their masks are in
+            # `instances`) but not for recall / centroid error.
+            if float(a.get("visibility", 1.0)) >= 0.5:
+                centres.append((i, float(cx), float(cy), k))
         images.append(img)
         classes.append(cls.astype(np.uint8))
         instances.append(inst)

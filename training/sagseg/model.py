@@ -27,13 +27,40 @@ SIZE_MULTIPLE = 16
 NUM_CLASSES = 3
 
 
+class ConvBN(nn.Module):
+    """Conv2d + BatchNorm for training; `fuse()` folds the BN into the conv for export."""
+
+    def __init__(self, cin: int, cout: int, k: int, stride: int = 1, padding: int = 0,
+                 dilation: int = 1, groups: int = 1):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, stride=stride, padding=padding, dilation=dilation,
+                              groups=groups)
+        self.bn = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return self.bn(self.conv(x))
+
+    def fuse(self):
+        self.conv = torch.nn.utils.fusion.fuse_conv_bn_eval(self.conv.eval(), self.bn.eval())
+        self.bn = nn.Identity()
+
+
+def fuse_bn(model: nn.Module) -> nn.Module:
+    """Folds every BatchNorm into its convolution (in place, eval mode)."""
+    model.eval()
+    for m in model.modules():
+        if isinstance(m, ConvBN):
+            m.fuse()
+    return model
+
+
 class DwBlock(nn.Module):
     """Depthwise 3x3 + ReLU, pointwise 1x1 + ReLU, residual add."""
 
     def __init__(self, ch: int, dilation: int = 1):
         super().__init__()
-        self.dw = nn.Conv2d(ch, ch, 3, padding=dilation, dilation=dilation, groups=ch)
-        self.pw = nn.Conv2d(ch, ch, 1)
+        self.dw = ConvBN(ch, ch, 3, padding=dilation, dilation=dilation, groups=ch)
+        self.pw = ConvBN(ch, ch, 1)
 
     def forward(self, x):
         y = F.relu(self.dw(x))
@@ -46,7 +73,7 @@ class Up(nn.Module):
 
     def __init__(self, in_ch: int, out_ch: int):
         super().__init__()
-        self.pw = nn.Conv2d(in_ch, out_ch * 4, 1)
+        self.pw = ConvBN(in_ch, out_ch * 4, 1)
 
     def forward(self, x):
         return F.pixel_shuffle(F.relu(self.pw(x)), 2)
@@ -55,11 +82,11 @@ class Up(nn.Module):
 class SagSeg(nn.Module):
     def __init__(self, c4: int = 32, c8: int = 48, c16: int = 64):
         super().__init__()
-        self.stem = nn.Conv2d(3, c4, 4, stride=4)
+        self.stem = ConvBN(3, c4, 4, stride=4)
         self.b4 = nn.Sequential(DwBlock(c4), DwBlock(c4))
-        self.down8 = nn.Conv2d(c4, c8, 2, stride=2)
+        self.down8 = ConvBN(c4, c8, 2, stride=2)
         self.b8 = nn.Sequential(DwBlock(c8), DwBlock(c8, dilation=2))
-        self.down16 = nn.Conv2d(c8, c16, 2, stride=2)
+        self.down16 = ConvBN(c8, c16, 2, stride=2)
         self.b16 = nn.Sequential(DwBlock(c16), DwBlock(c16, dilation=2), DwBlock(c16, dilation=4))
         self.up16 = Up(c16, c8)
         self.up8 = Up(c8, c4)
@@ -97,8 +124,11 @@ def macs_per_input_pixel(model: nn.Module, size: int = 256) -> float:
 
 
 def export_onnx(model: nn.Module, path: str, size: int = 256) -> None:
-    """Export with symbolic H and W (tract is given a concrete shape per tile size at load)."""
-    model.eval()
+    """Export with symbolic H and W (tract is given a concrete shape per tile size at load).
+    BatchNorms are folded into the convolutions first (the graph is Conv/Relu/Add/DepthToSpace)."""
+    import copy
+
+    model = fuse_bn(copy.deepcopy(model))
     dummy = torch.zeros(1, 3, size, size)
     torch.onnx.export(
         model,

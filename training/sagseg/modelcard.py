@@ -47,8 +47,8 @@ lattice tower members, birds' nests, road markings, blobs). Labels: class mask (
 when the wire covers ≥ 35 % of it, spacer when the spacer covers ≥ 50 %), instance masks, centres =
 instance mask centroids.
 
-Training: AdamW, one-cycle LR 3e-3, batch {batch}, random 90° rotations and flips, loss = class-weighted
-soft cross-entropy (weights 1 / 3 / 6) against per-cell class area fractions + 0.5 · soft Dice on the
+Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {batch}, random 90° rotations and flips, loss = class-weighted
+soft cross-entropy (weights 1 / 2 / 3) against per-cell class area fractions + 0.5 · soft Dice on the
 spacer channel; {epochs:.1f} epochs, {train_s:.0f} s on 2 threads (torch {torch}).
 
 ## Quantization
