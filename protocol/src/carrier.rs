@@ -22,6 +22,7 @@ use mavlink_core::{
 /// The generated slim dialect: `minimal.xml` + `NAMED_VALUE_FLOAT` + `TUNNEL` without its enum.
 #[allow(
     missing_docs,
+    deprecated,
     non_camel_case_types,
     non_snake_case,
     unexpected_cfgs,
@@ -324,9 +325,7 @@ impl Carrier {
             if self.buffer[0] == STX_V1 {
                 // MAVLink 1 cannot be signed: a complete, CRC-valid v1 frame is refused whole;
                 // anything else is not a frame and we resynchronise one byte further.
-                let Some(&len) = self.buffer.get(1) else {
-                    return None;
-                };
+                let &len = self.buffer.get(1)?;
                 let total = 6 + usize::from(len) + CHECKSUM_LEN;
                 if self.buffer.len() < total {
                     return None;
@@ -408,6 +407,14 @@ impl Carrier {
                 None
             }
         }
+    }
+
+    /// Drop bytes held for an incomplete frame (counted as garbage). On a datagram link such as
+    /// UDP, where a frame never spans two datagrams, call this after draining each datagram so
+    /// a corrupt tail cannot delay the next one.
+    pub fn discard_partial(&mut self) {
+        self.stats.garbage_bytes += self.buffer.len() as u64;
+        self.buffer.clear();
     }
 
     /// Parse every complete frame in `bytes` (after anything buffered) and collect the

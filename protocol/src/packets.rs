@@ -41,6 +41,8 @@ pub const STATUS_FLAG_TELEMETRY_OK: u8 = 1 << 0;
 pub const STATUS_FLAG_SPOOLING: u8 = 1 << 1;
 
 /// One packet of the protocol. The variant order is part of the wire format.
+// Without an allocator a Keyframe cannot be boxed; a Packet is a short-lived stack value.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Packet {
     /// Variant tag 0.

@@ -109,6 +109,14 @@ fn a_valid_frame_inside_a_corrupted_one_is_found_byte_by_byte() {
     assert_eq!(got, vec![vec![5u8; 60], vec![6u8; 60]]);
     assert!(rx.stats().bad_crc >= 1);
     assert!(rx.stats().garbage_bytes >= 1);
+
+    // A fake MAVLink 1 start byte claiming a long frame holds a stream back; on a datagram
+    // link `discard_partial` after each datagram lets the next one through at once.
+    let mut rx = ground();
+    assert!(rx.datagrams_from(b"\xfe\xfd\x00").is_empty());
+    assert!(rx.datagrams_from(&first).is_empty());
+    rx.discard_partial();
+    assert_eq!(rx.datagrams_from(&second), vec![vec![6u8; 60]]);
 }
 
 #[test]
