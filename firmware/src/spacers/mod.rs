@@ -1,0 +1,251 @@
+//! Spacer instances from a [`SegmentationOutput`]: connected components of the spacer class,
+//! the split of touching instances, sub-pixel centroids, mask area, score, the paper's
+//! false-detection filter and the 10 % border flag.
+//!
+//! Centroid: the paper takes the centre of gravity of the mask polygon (triangulated). For a
+//! mask made of grid cells that is the mean of the cell centres ([`CentroidWeighting::Area`]).
+//! The default, [`CentroidWeighting::Probability`], weights each cell by its `spacer_prob`
+//! (a soft mask: an edge cell half covered by the spacer counts half), which gives sub-cell
+//! precision on the segmenter's stride-2 grid; it equals the area centroid for a hard mask.
+//! Cell (col j, row i) has its centre at input pixel `(s·j + (s−1)/2, s·i + (s−1)/2)` for
+//! stride `s` (contract 5), so centroids are in input-frame (observed, distorted) pixels.
+//!
+//! False-detection filter (paper §4.1): keep a spacer only if at least `min_conductor_px`
+//! conductor pixels (cells × s²) lie within `radius_px` of its centroid.
+
+pub mod components;
+pub mod support;
+
+use crate::segment::{CLASS_SPACER, SegmentationOutput};
+pub use components::{Instance, Labeller, SplitConfig};
+use nalgebra::Vector2;
+use serde::Deserialize;
+
+/// How cells are weighted in the centroid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CentroidWeighting {
+    /// Every mask cell counts the same: the paper's polygon centre of gravity.
+    Area,
+    /// Every mask cell counts `spacer_prob / 255` (soft area); the default.
+    #[default]
+    Probability,
+}
+
+/// Gates of spacer extraction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExtractConfig {
+    /// Centroid weighting.
+    pub weighting: CentroidWeighting,
+    /// Drop masks smaller than this many input pixels (cells × stride²).
+    pub min_area_px: u32,
+    /// Radius of the conductor-support search around a centroid, input pixels (paper's R).
+    pub filter_radius_px: f64,
+    /// Conductor pixels needed within the radius (paper's n), input pixels (cells × stride²).
+    pub min_conductor_px: u32,
+    /// Keep detections that fail the filter (flagged without conductor support) instead of
+    /// dropping them.
+    pub keep_unsupported: bool,
+    /// Border fraction for the border flag (0.1 = the outer 10 % on every side).
+    pub border_fraction: f64,
+    /// Most components examined per frame; more are counted and ignored.
+    pub max_components: usize,
+    /// Touching-instance split.
+    pub split: SplitConfig,
+}
+
+impl Default for ExtractConfig {
+    fn default() -> Self {
+        Self {
+            weighting: CentroidWeighting::Probability,
+            min_area_px: 8,
+            filter_radius_px: 48.0,
+            min_conductor_px: 32,
+            keep_unsupported: false,
+            border_fraction: 0.1,
+            max_components: 4096,
+            split: SplitConfig::default(),
+        }
+    }
+}
+
+/// One spacer detection in input-frame pixels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpacerDetection {
+    /// Sub-pixel centroid (observed pixels; origin = centre of the top-left pixel).
+    pub centroid_px: Vector2<f64>,
+    /// Mask area in input pixels (cells × stride²).
+    pub mask_area_px: u32,
+    /// Mean `P(spacer)` over the mask, 0..=1.
+    pub score: f64,
+    /// Conductor pixels within the filter radius (cells × stride²).
+    pub conductor_support_px: u32,
+    /// The filter found at least `min_conductor_px` conductor pixels.
+    pub has_conductor_support: bool,
+    /// The centroid lies in the border band.
+    pub in_border: bool,
+    /// The mask came out of a split of touching instances.
+    pub split: bool,
+}
+
+/// Counts from one frame's extraction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExtractStats {
+    /// Connected components of the spacer class.
+    pub components: u32,
+    /// Components beyond `max_components`, ignored.
+    pub components_ignored: u32,
+    /// Extra instances produced by splitting touching components.
+    pub split_extra: u32,
+    /// Instances dropped for being smaller than `min_area_px`.
+    pub too_small: u32,
+    /// Instances that failed the conductor-support filter.
+    pub unsupported: u32,
+    /// Detections kept.
+    pub kept: u32,
+    /// Kept detections flagged in the border.
+    pub border: u32,
+}
+
+/// Why a segmentation could not be used.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ExtractError {
+    /// The grids' lengths do not match `out_width × out_height`, or the stride is zero.
+    #[error(
+        "segmentation grid {out_width}x{out_height} (stride {stride}) has {classes} classes and {probs} probabilities"
+    )]
+    InconsistentGrid {
+        /// Output width.
+        out_width: u32,
+        /// Output height.
+        out_height: u32,
+        /// Stride.
+        stride: u32,
+        /// Length of `classes`.
+        classes: usize,
+        /// Length of `spacer_prob`.
+        probs: usize,
+    },
+}
+
+/// Spacer extraction with reusable scratch buffers.
+#[derive(Debug, Default)]
+pub struct SpacerExtractor {
+    config: ExtractConfig,
+    labeller: Labeller,
+}
+
+impl SpacerExtractor {
+    /// An extractor with the given gates.
+    pub fn new(config: ExtractConfig) -> Self {
+        Self {
+            config,
+            labeller: Labeller::new(),
+        }
+    }
+
+    /// The gates in use.
+    pub fn config(&self) -> &ExtractConfig {
+        &self.config
+    }
+
+    /// All spacer detections of one segmentation, sorted by descending score.
+    pub fn extract(
+        &mut self,
+        seg: &SegmentationOutput,
+    ) -> Result<(Vec<SpacerDetection>, ExtractStats), ExtractError> {
+        let (w, h) = (seg.out_width as usize, seg.out_height as usize);
+        let n = w.checked_mul(h);
+        if seg.stride == 0 || n != Some(seg.classes.len()) || n != Some(seg.spacer_prob.len()) {
+            return Err(ExtractError::InconsistentGrid {
+                out_width: seg.out_width,
+                out_height: seg.out_height,
+                stride: seg.stride,
+                classes: seg.classes.len(),
+                probs: seg.spacer_prob.len(),
+            });
+        }
+        let mut stats = ExtractStats::default();
+        let mut out = Vec::new();
+        if w == 0 || h == 0 {
+            return Ok((out, stats));
+        }
+        let config = self.config;
+        let classes = &seg.classes;
+        let (comps, overflow) =
+            self.labeller
+                .components(w, h, |i| classes[i] == CLASS_SPACER, config.max_components);
+        stats.components = comps.len() as u32;
+        stats.components_ignored = overflow as u32;
+        let cell_area = u64::from(seg.stride) * u64::from(seg.stride);
+        for comp in comps {
+            let instances = components::split_component(comp, w, &config.split);
+            stats.split_extra += instances.len().saturating_sub(1) as u32;
+            for inst in instances {
+                let area_px = (inst.cells.len() as u64 * cell_area).min(u64::from(u32::MAX)) as u32;
+                if area_px < config.min_area_px {
+                    stats.too_small += 1;
+                    continue;
+                }
+                let (centroid_px, score) = centroid(seg, &inst.cells, config.weighting);
+                let support_px =
+                    support::conductor_pixels_within(seg, &centroid_px, config.filter_radius_px);
+                let supported = support_px >= config.min_conductor_px;
+                if !supported {
+                    stats.unsupported += 1;
+                    if !config.keep_unsupported {
+                        continue;
+                    }
+                }
+                let in_border = support::in_border(
+                    &centroid_px,
+                    seg.width_px,
+                    seg.height_px,
+                    config.border_fraction,
+                );
+                stats.border += u32::from(in_border);
+                out.push(SpacerDetection {
+                    centroid_px,
+                    mask_area_px: area_px,
+                    score,
+                    conductor_support_px: support_px,
+                    has_conductor_support: supported,
+                    in_border,
+                    split: inst.split,
+                });
+            }
+        }
+        out.sort_by(|a, b| b.score.total_cmp(&a.score));
+        stats.kept = out.len() as u32;
+        Ok((out, stats))
+    }
+}
+
+/// Weighted centroid (input pixels) and mean probability of a set of cells.
+fn centroid(
+    seg: &SegmentationOutput,
+    cells: &[u32],
+    weighting: CentroidWeighting,
+) -> (Vector2<f64>, f64) {
+    let w = seg.out_width as usize;
+    let (mut sw, mut sx, mut sy, mut sp) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for &c in cells {
+        let c = c as usize;
+        let p = f64::from(seg.spacer_prob[c]) / 255.0;
+        sp += p;
+        let weight = match weighting {
+            CentroidWeighting::Area => 1.0,
+            // A spacer-class cell always has some probability; keep a floor so a cell the
+            // network labelled spacer is never weightless.
+            CentroidWeighting::Probability => p.max(1.0 / 255.0),
+        };
+        sw += weight;
+        sx += weight * (c % w) as f64;
+        sy += weight * (c / w) as f64;
+    }
+    let s = f64::from(seg.stride);
+    let half = (s - 1.0) / 2.0;
+    let n = cells.len().max(1) as f64;
+    let (cx, cy) = if sw > 0.0 { (sx / sw, sy / sw) } else { (0.0, 0.0) };
+    (Vector2::new(s * cx + half, s * cy + half), sp / n)
+}

@@ -1,0 +1,405 @@
+//! Procedural ground seen by the camera: land-cover cells (grass, crops, forest, water, houses, soil, gravel,
+//! snow, wetland) and roads with markings, textured from a small tiled value-noise table, draped on the terrain.
+//!
+//! The ground position under every pixel comes from exact rays (through the full distortion model) on a
+//! 16-pixel grid, intersected with the terrain and bilinearly interpolated in between: cheap and consistent
+//! from frame to frame, so the background moves like real ground.
+
+use std::sync::OnceLock;
+
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use sagscope_protocol::camera::CameraModel;
+
+use crate::render::raster::Canvas;
+use crate::terrain::Terrain;
+
+/// A land-cover class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Cover {
+    /// Meadow.
+    Grass,
+    /// Row crops.
+    Crops,
+    /// Tree canopy.
+    Forest,
+    /// Asphalt roads with markings (line features, not cells).
+    Road,
+    /// Open water.
+    Water,
+    /// Roofs and yards.
+    Houses,
+    /// Bare ploughed soil.
+    Soil,
+    /// Gravel / quarry.
+    Gravel,
+    /// Snow.
+    Snow,
+    /// Reeds and pools.
+    Wetland,
+}
+
+impl Cover {
+    /// Every cover, by name.
+    pub const ALL: [(&'static str, Cover); 10] = [
+        ("grass", Cover::Grass),
+        ("crops", Cover::Crops),
+        ("forest", Cover::Forest),
+        ("road", Cover::Road),
+        ("water", Cover::Water),
+        ("houses", Cover::Houses),
+        ("soil", Cover::Soil),
+        ("gravel", Cover::Gravel),
+        ("snow", Cover::Snow),
+        ("wetland", Cover::Wetland),
+    ];
+
+    /// The cover of a name, if known.
+    pub fn from_name(name: &str) -> Option<Cover> {
+        Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, c)| *c)
+    }
+
+    /// The name of a cover.
+    pub fn name(self) -> &'static str {
+        Self::ALL.iter().find(|(_, c)| *c == self).map(|(n, _)| *n).unwrap_or("grass")
+    }
+}
+
+const NOISE_N: usize = 256;
+
+/// A smooth, tileable value-noise table in 0..1 (three octaves of bilinear lattice noise).
+fn noise_table() -> &'static [f32] {
+    static TABLE: OnceLock<Vec<f32>> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = vec![0f32; NOISE_N * NOISE_N];
+        for (octave, (period, weight)) in [(32usize, 0.5f32), (8, 0.3), (2, 0.2)].into_iter().enumerate() {
+            let cells = NOISE_N / period;
+            let lattice: Vec<f32> = (0..cells * cells)
+                .map(|i| (hash(i as u64 ^ ((octave as u64) << 40)) & 0xffff) as f32 / 65535.0)
+                .collect();
+            for y in 0..NOISE_N {
+                for x in 0..NOISE_N {
+                    let (fx, fy) = (x as f32 / period as f32, y as f32 / period as f32);
+                    let (ix, iy) = (fx as usize, fy as usize);
+                    let (tx, ty) = (fx - ix as f32, fy - iy as f32);
+                    let (tx, ty) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+                    let g = |a: usize, b: usize| lattice[(b % cells) * cells + (a % cells)];
+                    let v = g(ix, iy) * (1.0 - tx) * (1.0 - ty)
+                        + g(ix + 1, iy) * tx * (1.0 - ty)
+                        + g(ix, iy + 1) * (1.0 - tx) * ty
+                        + g(ix + 1, iy + 1) * tx * ty;
+                    t[y * NOISE_N + x] += v * weight;
+                }
+            }
+        }
+        t
+    })
+}
+
+/// SplitMix64.
+#[inline]
+pub fn hash(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
+#[inline]
+fn noise(e: f64, n: f64, scale: f64) -> f32 {
+    let t = noise_table();
+    let (x, y) = (e * scale, n * scale);
+    let (fx, fy) = (x.floor(), y.floor());
+    let (tx, ty) = ((x - fx) as f32, (y - fy) as f32);
+    let (ix, iy) = (fx as i64 as usize & (NOISE_N - 1), fy as i64 as usize & (NOISE_N - 1));
+    let (jx, jy) = ((ix + 1) & (NOISE_N - 1), (iy + 1) & (NOISE_N - 1));
+    let a = t[iy * NOISE_N + ix];
+    let b = t[iy * NOISE_N + jx];
+    let c = t[jy * NOISE_N + ix];
+    let d = t[jy * NOISE_N + jx];
+    (a * (1.0 - tx) + b * tx) * (1.0 - ty) + (c * (1.0 - tx) + d * tx) * ty
+}
+
+/// A straight road: a point, a unit direction and a width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Road {
+    origin: Vector2<f64>,
+    dir: Vector2<f64>,
+    half_width_m: f64,
+}
+
+/// Colours the ground at world positions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundShader {
+    covers: Vec<Cover>,
+    roads: Vec<Road>,
+    cell_m: f64,
+    rot: (f64, f64),
+    seed: u64,
+    /// Global colour gain per channel (lighting / white balance).
+    pub gain: [f32; 3],
+}
+
+fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+}
+
+fn scale(a: [f32; 3], s: f32) -> [f32; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+impl GroundShader {
+    /// A shader for the given covers (cells cycle through the non-road ones; `road` adds roads crossing the
+    /// area around `centre`), seeded.
+    pub fn new(covers: &[Cover], centre: Vector2<f64>, seed: u64) -> Self {
+        let mut cells: Vec<Cover> = covers.iter().copied().filter(|c| *c != Cover::Road).collect();
+        if cells.is_empty() {
+            cells.push(Cover::Grass);
+        }
+        let mut roads = Vec::new();
+        if covers.contains(&Cover::Road) {
+            for k in 0..3u64 {
+                let h = hash(seed ^ (0x0ad0 + k));
+                let angle = (h & 0xffff) as f64 / 65535.0 * std::f64::consts::PI;
+                let off = ((h >> 16) & 0xffff) as f64 / 65535.0 * 600.0 - 300.0;
+                let dir = Vector2::new(angle.cos(), angle.sin());
+                let normal = Vector2::new(-dir.y, dir.x);
+                roads.push(Road {
+                    origin: centre + normal * off,
+                    dir,
+                    half_width_m: 3.0 + ((h >> 32) & 0xff) as f64 / 255.0 * 2.0,
+                });
+            }
+        }
+        let a = (hash(seed ^ 0xce11) & 0xffff) as f64 / 65535.0 * std::f64::consts::FRAC_PI_2;
+        Self {
+            covers: cells,
+            roads,
+            cell_m: 30.0 + (hash(seed ^ 0x5123) & 0xff) as f64 / 255.0 * 40.0,
+            rot: (a.cos(), a.sin()),
+            seed,
+            gain: [1.0; 3],
+        }
+    }
+
+    /// Linear RGB (0..1) of the ground at (east, north).
+    pub fn shade(&self, e: f64, n: f64) -> [f32; 3] {
+        let p = Vector2::new(e, n);
+        for r in &self.roads {
+            let d = p - r.origin;
+            let across = d.x * -r.dir.y + d.y * r.dir.x;
+            if across.abs() < r.half_width_m + 0.6 {
+                let along = d.dot(&r.dir);
+                return self.road(across, along, r.half_width_m, e, n);
+            }
+        }
+        let (c, s) = self.rot;
+        let (u, v) = (e * c + n * s, -e * s + n * c);
+        let (cu, cv) = ((u / self.cell_m).floor(), (v / self.cell_m).floor());
+        let h = hash(self.seed ^ ((cu as i64 as u64) << 32) ^ (cv as i64 as u64 & 0xffff_ffff));
+        let cover = self.covers[(h % self.covers.len() as u64) as usize];
+        let (lu, lv) = (u - cu * self.cell_m, v - cv * self.cell_m);
+        let tint = 0.9 + ((h >> 20) & 0xff) as f32 / 255.0 * 0.2;
+        let out = self.cell(cover, e, n, lu, lv, h);
+        let g = self.gain;
+        [out[0] * tint * g[0], out[1] * tint * g[1], out[2] * tint * g[2]]
+    }
+
+    fn road(&self, across: f64, along: f64, half: f64, e: f64, n: f64) -> [f32; 3] {
+        let fine = noise(e, n, 30.0);
+        let g = self.gain;
+        let asphalt = if across.abs() > half {
+            [0.42, 0.40, 0.35] // shoulder
+        } else {
+            let centre_dash = across.abs() < 0.075 && along.rem_euclid(9.0) < 3.0;
+            let edge = (across.abs() - (half - 0.3)).abs() < 0.075;
+            if centre_dash || edge {
+                [0.85, 0.85, 0.82]
+            } else {
+                [0.22, 0.22, 0.23]
+            }
+        };
+        let k = 0.85 + 0.3 * fine;
+        [asphalt[0] * k * g[0], asphalt[1] * k * g[1], asphalt[2] * k * g[2]]
+    }
+
+    fn cell(&self, cover: Cover, e: f64, n: f64, lu: f64, lv: f64, h: u64) -> [f32; 3] {
+        let fine = noise(e, n, 20.0);
+        match cover {
+            Cover::Grass => {
+                let coarse = noise(e, n, 0.4);
+                let base = mix([0.22, 0.36, 0.12], [0.42, 0.46, 0.2], coarse);
+                scale(base, 0.75 + 0.5 * fine)
+            }
+            Cover::Crops => {
+                let period = 0.6 + ((h >> 8) & 0xf) as f64 * 0.05;
+                let phase = if (h >> 13) & 1 == 0 { lu } else { lv };
+                let row = ((phase / period).fract() - 0.5).abs() as f32 * 2.0;
+                let plant = [0.3, 0.46, 0.14];
+                let soil = [0.42, 0.33, 0.22];
+                scale(mix(plant, soil, (row * 1.6 - 0.4).clamp(0.0, 1.0)), 0.8 + 0.4 * fine)
+            }
+            Cover::Forest => {
+                let crowns = noise(e, n, 0.35);
+                let depth = (crowns * 2.2 - 0.6).clamp(0.0, 1.0);
+                scale(mix([0.03, 0.07, 0.03], [0.14, 0.28, 0.1], depth), 0.7 + 0.6 * fine)
+            }
+            Cover::Water => {
+                let ripple = noise(e, n, 3.0);
+                let sky = noise(e, n, 0.05);
+                mix([0.06, 0.14, 0.2], [0.3, 0.38, 0.45], 0.3 * ripple + 0.3 * sky)
+            }
+            Cover::Houses => {
+                let cm = self.cell_m;
+                let (w, d) = (cm * 0.35, cm * 0.25);
+                let (cx, cy) = (cm * 0.5, cm * 0.5);
+                let (du, dv) = (lu - cx, lv - cy);
+                if du.abs() < w / 2.0 && dv.abs() < d / 2.0 {
+                    let roofs = [[0.55, 0.2, 0.15], [0.35, 0.35, 0.38], [0.2, 0.25, 0.4], [0.6, 0.55, 0.5]];
+                    let roof = roofs[((h >> 40) % 4) as usize];
+                    // Ridge line and the two slopes lit differently.
+                    let k = if dv.abs() < 0.1 {
+                        1.25
+                    } else if dv > 0.0 {
+                        1.0
+                    } else {
+                        0.7
+                    };
+                    scale(roof, k * (0.9 + 0.2 * fine))
+                } else if du.abs() < w / 2.0 + 2.0 && dv.abs() < d / 2.0 + 2.0 {
+                    scale([0.55, 0.53, 0.5], 0.85 + 0.3 * fine) // paving
+                } else {
+                    scale([0.25, 0.38, 0.14], 0.75 + 0.5 * fine)
+                }
+            }
+            Cover::Soil => {
+                let clods = noise(e, n, 4.0);
+                scale([0.4, 0.29, 0.18], 0.7 + 0.3 * clods + 0.3 * fine)
+            }
+            Cover::Gravel => {
+                let grit = noise(e, n, 60.0);
+                scale([0.55, 0.52, 0.47], 0.6 + 0.5 * grit + 0.2 * fine)
+            }
+            Cover::Snow => {
+                let drift = noise(e, n, 0.3);
+                scale([0.86, 0.89, 0.95], 0.85 + 0.12 * drift + 0.05 * fine)
+            }
+            Cover::Wetland => {
+                let pools = noise(e, n, 0.25);
+                if pools > 0.55 {
+                    mix([0.08, 0.14, 0.16], [0.25, 0.3, 0.32], fine * 0.5)
+                } else {
+                    let reeds = noise(e * 0.2, n * 4.0, 10.0);
+                    scale([0.4, 0.42, 0.2], 0.6 + 0.5 * reeds)
+                }
+            }
+            Cover::Road => [0.25, 0.25, 0.25],
+        }
+    }
+}
+
+/// Where the ray through a full-frame pixel meets the ground: (east, north, range) or `None` (sky).
+fn ground_hit(
+    camera: &CameraModel,
+    world_from_camera: &UnitQuaternion<f64>,
+    centre: &Vector3<f64>,
+    terrain: &Terrain,
+    u: f64,
+    v: f64,
+) -> Option<(f64, f64, f64)> {
+    let ray = camera.ray(Vector2::new(u, v))?;
+    let d = world_from_camera * ray;
+    if d.z > -0.01 {
+        return None;
+    }
+    let mut h = terrain.height_m(centre.x, centre.y);
+    let mut t = 0.0;
+    for _ in 0..4 {
+        t = (h - centre.z) / d.z;
+        if !(t > 0.0 && t < 5000.0) {
+            return None;
+        }
+        let p = centre + d * t;
+        h = terrain.height_m(p.x, p.y);
+    }
+    let p = centre + d * t;
+    Some((p.x, p.y, t))
+}
+
+/// Fills the canvas with the ground (or sky) seen from the camera.
+pub fn fill_background(
+    canvas: &mut Canvas,
+    camera: &CameraModel,
+    world_from_camera: &UnitQuaternion<f64>,
+    centre: &Vector3<f64>,
+    terrain: &Terrain,
+    shader: &GroundShader,
+) {
+    const STEP: usize = 16;
+    let gw = canvas.width / STEP + 2;
+    let gh = canvas.height / STEP + 2;
+    let nodes: Vec<Option<(f64, f64, f64)>> = (0..gh)
+        .flat_map(|j| (0..gw).map(move |i| (i, j)))
+        .map(|(i, j)| {
+            let u = f64::from(canvas.x0) + (i * STEP) as f64;
+            let v = f64::from(canvas.y0) + (j * STEP) as f64;
+            ground_hit(camera, world_from_camera, centre, terrain, u, v)
+        })
+        .collect();
+    let haze = [0.7f32, 0.75, 0.82];
+    let sky_top = [0.45f32, 0.6, 0.85];
+    for y in 0..canvas.height {
+        let (j, ty) = (y / STEP, (y % STEP) as f64 / STEP as f64);
+        let row = y * canvas.width;
+        for x in 0..canvas.width {
+            let (i, tx) = (x / STEP, (x % STEP) as f64 / STEP as f64);
+            let q = [
+                nodes[j * gw + i],
+                nodes[j * gw + i + 1],
+                nodes[(j + 1) * gw + i],
+                nodes[(j + 1) * gw + i + 1],
+            ];
+            let rgb = if let [Some(a), Some(b), Some(c), Some(d)] = q {
+                let w = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+                let e = a.0 * w[0] + b.0 * w[1] + c.0 * w[2] + d.0 * w[3];
+                let n = a.1 * w[0] + b.1 * w[1] + c.1 * w[2] + d.1 * w[3];
+                let r = a.2 * w[0] + b.2 * w[1] + c.2 * w[2] + d.2 * w[3];
+                let g = shader.shade(e, n);
+                let fog = (1.0 - (-r / 4000.0).exp()) as f32;
+                mix(g, haze, fog)
+            } else {
+                let t = (y as f32 + canvas.y0 as f32) / camera.height_px as f32;
+                mix(sky_top, haze, t.clamp(0.0, 1.0))
+            };
+            let o = 3 * (row + x);
+            canvas.rgb[o] = (rgb[0].clamp(0.0, 1.0) * 255.0) as u8;
+            canvas.rgb[o + 1] = (rgb[1].clamp(0.0, 1.0) * 255.0) as u8;
+            canvas.rgb[o + 2] = (rgb[2].clamp(0.0, 1.0) * 255.0) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_shading_is_deterministic() {
+        for (n, c) in Cover::ALL {
+            assert_eq!(Cover::from_name(n), Some(c));
+            assert_eq!(c.name(), n);
+        }
+        assert_eq!(Cover::from_name("lava"), None);
+        let all: Vec<Cover> = Cover::ALL.iter().map(|(_, c)| *c).collect();
+        let a = GroundShader::new(&all, Vector2::zeros(), 3);
+        let b = GroundShader::new(&all, Vector2::zeros(), 3);
+        let mut distinct = std::collections::BTreeSet::new();
+        for k in 0..2000 {
+            let (e, n) = (k as f64 * 1.37, k as f64 * -0.71);
+            let ca = a.shade(e, n);
+            assert_eq!(ca, b.shade(e, n));
+            assert!(ca.iter().all(|v| v.is_finite() && *v >= 0.0));
+            distinct.insert((ca[0] * 20.0) as i32 * 1000 + (ca[1] * 20.0) as i32);
+        }
+        assert!(distinct.len() > 20, "varied ground: {}", distinct.len());
+    }
+}

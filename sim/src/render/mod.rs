@@ -1,0 +1,475 @@
+//! CPU camera renderer with exact ground truth.
+//!
+//! A [`Scene`] holds the world's drawable parts; [`Scene::render`] draws any pixel window of the camera frame
+//! (the full 3840×2160 frame, or just a training tile) through the full distortion model of the shared
+//! [`CameraModel`]: background ground, towers, conductors as anti-aliased curves of their true width, dampers,
+//! spacers as 3D frames, ground wires; then camera effects. Per frame it returns the class mask (0 background,
+//! 1 conductor, 2 spacer), spacer instance ids, and for every spacer the exact projection of its geometric
+//! centre (the point the ground triangulates), its pixel count and visibility.
+//!
+//! Only pixels near projected geometry are touched; every 3D segment is clipped to the window's frustum and
+//! split so that its pieces are short on screen.
+
+pub mod background;
+pub mod effects;
+pub mod parts;
+pub mod raster;
+
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use sagscope_protocol::camera::CameraModel;
+
+use crate::world::{WireSpan, World};
+use background::{Cover, GroundShader};
+use effects::Effects;
+use parts::{Capsule3, SpacerStyle};
+use raster::{Canvas, Capsule2, MaskWrite, class};
+
+/// Where the camera is and how it is turned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPose {
+    /// Optical centre, ENU metres.
+    pub centre_enu: Vector3<f64>,
+    /// Rotation taking camera-optical vectors into ENU.
+    pub world_from_camera: UnitQuaternion<f64>,
+}
+
+impl CameraPose {
+    /// A camera at `centre_enu` looking at `target_enu`, image "up" as close to world up as possible.
+    pub fn look_at(centre_enu: Vector3<f64>, target_enu: Vector3<f64>) -> Option<Self> {
+        let z = (target_enu - centre_enu).try_normalize(1e-9)?;
+        let x = z.cross(&Vector3::z()).try_normalize(1e-9).unwrap_or_else(Vector3::x);
+        let y = z.cross(&x);
+        let m = nalgebra::Matrix3::from_columns(&[x, y, z]);
+        Some(Self {
+            centre_enu,
+            world_from_camera: UnitQuaternion::from_rotation_matrix(
+                &nalgebra::Rotation3::from_matrix_unchecked(m),
+            ),
+        })
+    }
+
+    /// World point into the camera frame.
+    pub fn to_camera(&self, p_enu: &Vector3<f64>) -> Vector3<f64> {
+        self.world_from_camera.inverse_transform_vector(&(p_enu - self.centre_enu))
+    }
+}
+
+/// A pixel window of the full frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Viewport {
+    /// First column.
+    pub x0: i32,
+    /// First row.
+    pub y0: i32,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+}
+
+impl Viewport {
+    /// The whole frame of a camera.
+    pub fn full(camera: &CameraModel) -> Self {
+        Self {
+            x0: 0,
+            y0: 0,
+            width: camera.width_px,
+            height: camera.height_px,
+        }
+    }
+}
+
+/// Per-frame options.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderOptions {
+    /// Seconds since the survey start (wind state).
+    pub time_s: f64,
+    /// Camera effects.
+    pub effects: Effects,
+    /// Draw towers, insulators, nests.
+    pub towers: bool,
+    /// Draw dampers.
+    pub dampers: bool,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            time_s: 0.0,
+            effects: Effects::default(),
+            towers: true,
+            dampers: true,
+        }
+    }
+}
+
+/// Ground truth of one spacer in one frame.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SpacerTruth {
+    /// Instance id (as in the instance mask).
+    pub instance_id: u16,
+    /// Span index from 1.
+    pub span: usize,
+    /// Phase name.
+    pub phase: String,
+    /// Index within span and phase.
+    pub index: usize,
+    /// Distorted full-frame pixel of the projected geometric centre.
+    pub centre_px: [f64; 2],
+    /// Depth along the optical axis, metres.
+    pub depth_m: f64,
+    /// ENU position of the centre at this instant.
+    pub centre_enu: [f64; 3],
+    /// Mask pixels of this spacer visible in the window.
+    pub visible_px: usize,
+    /// Mask pixels it would have unclipped and unoccluded.
+    pub full_px: usize,
+    /// `visible_px / full_px`.
+    pub visibility: f64,
+}
+
+/// A rendered window with its ground truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderedView {
+    /// Image and masks.
+    pub canvas: Canvas,
+    /// Spacers whose centre projects in front of the camera and whose parts touch the window.
+    pub spacers: Vec<SpacerTruth>,
+}
+
+/// Precomputed drawable parts of a world.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    world: World,
+    towers: Vec<Vec<Capsule3>>,
+    dampers: Vec<Capsule3>,
+    shader: GroundShader,
+    camera: CameraModel,
+    /// Spacer looks.
+    pub spacer_style: SpacerStyle,
+    /// Conductor colour.
+    pub conductor_rgb: [f32; 3],
+}
+
+/// Frustum of a window in camera coordinates: bounds of x/z and y/z, and the near plane.
+#[derive(Debug, Clone, Copy)]
+struct Frustum {
+    lx: f64,
+    hx: f64,
+    ly: f64,
+    hy: f64,
+    near: f64,
+}
+
+impl Frustum {
+    fn new(camera: &CameraModel, vp: &Viewport, margin_px: f64) -> Self {
+        let f = camera.f_px;
+        Self {
+            lx: (f64::from(vp.x0) - margin_px - camera.x0_px) / f,
+            hx: (f64::from(vp.x0) + f64::from(vp.width) + margin_px - camera.x0_px) / f,
+            ly: (f64::from(vp.y0) - margin_px - camera.y0_px) / f,
+            hy: (f64::from(vp.y0) + f64::from(vp.height) + margin_px - camera.y0_px) / f,
+            near: 0.3,
+        }
+    }
+
+    /// Liang–Barsky clip of the camera-frame segment a→b; the kept parameter range.
+    fn clip(&self, a: &Vector3<f64>, b: &Vector3<f64>) -> Option<(f64, f64)> {
+        let g = |p: &Vector3<f64>| {
+            [
+                p.z - self.near,
+                p.x - self.lx * p.z,
+                self.hx * p.z - p.x,
+                p.y - self.ly * p.z,
+                self.hy * p.z - p.y,
+            ]
+        };
+        let (ga, gb) = (g(a), g(b));
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for k in 0..5 {
+            let (va, vb) = (ga[k], gb[k]);
+            if va < 0.0 && vb < 0.0 {
+                return None;
+            }
+            if va < 0.0 {
+                t0 = t0.max(va / (va - vb));
+            } else if vb < 0.0 {
+                t1 = t1.min(va / (va - vb));
+            }
+        }
+        (t0 < t1).then_some((t0, t1))
+    }
+}
+
+/// Longest on-screen piece, pixels.
+const PIECE_PX: f64 = 20.0;
+
+impl Scene {
+    /// Builds the drawable scene of a world seen through `camera`, with land cover `covers` (seeded).
+    pub fn new(world: World, camera: CameraModel, covers: &[Cover], seed: u64) -> Self {
+        let towers = (0..world.towers.len()).map(|i| parts::tower_parts(&world, i, seed)).collect();
+        let dampers = parts::damper_parts(&world);
+        let centre = world
+            .towers
+            .get(world.towers.len() / 2)
+            .map(|t| Vector2::new(t.base_enu.x, t.base_enu.y))
+            .unwrap_or_default();
+        Self {
+            shader: GroundShader::new(covers, centre, seed),
+            world,
+            towers,
+            dampers,
+            camera,
+            spacer_style: SpacerStyle::default(),
+            conductor_rgb: [0.6, 0.6, 0.58],
+        }
+    }
+
+    /// The world drawn.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The camera model.
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// Mutable access to the ground shader (lighting gains).
+    pub fn shader_mut(&mut self) -> &mut GroundShader {
+        &mut self.shader
+    }
+
+    /// Projects a world point to the distorted full-frame pixel, with its depth.
+    pub fn project(&self, pose: &CameraPose, p_enu: &Vector3<f64>) -> Option<(Vector2<f64>, f64)> {
+        let pc = pose.to_camera(p_enu);
+        if pc.z < 0.3 {
+            return None;
+        }
+        self.camera.project(&pc).map(|px| (px, pc.z))
+    }
+
+    /// 2D pieces of a 3D capsule clipped to the frustum.
+    fn capsule_pieces(&self, pose: &CameraPose, fr: &Frustum, c: &Capsule3, out: &mut Vec<Capsule2>) {
+        let (a, b) = (pose.to_camera(&c.p0), pose.to_camera(&c.p1));
+        let Some((t0, t1)) = fr.clip(&a, &b) else {
+            return;
+        };
+        let at = |t: f64| a + (b - a) * t;
+        let f = self.camera.f_px;
+        let (pa, pb) = (at(t0), at(t1));
+        let len_px = f * ((pa.x / pa.z - pb.x / pb.z).powi(2) + (pa.y / pa.z - pb.y / pb.z).powi(2)).sqrt();
+        let n = ((len_px / PIECE_PX).ceil() as usize).clamp(1, 4096);
+        let mut prev: Option<(Vector2<f64>, f64)> = None;
+        for k in 0..=n {
+            let t = t0 + (t1 - t0) * k as f64 / n as f64;
+            let p = at(t);
+            let r_m = c.r0_m + (c.r1_m - c.r0_m) * t;
+            let Some(px) = self.camera.project(&p) else {
+                prev = None;
+                continue;
+            };
+            let r_px = f * r_m / p.z;
+            if let Some((q, rq)) = prev {
+                out.push(Capsule2 {
+                    p0: [q.x, q.y],
+                    p1: [px.x, px.y],
+                    r0: rq,
+                    r1: r_px,
+                });
+            }
+            prev = Some((px, r_px));
+        }
+    }
+
+    /// Draws one sub-conductor (the bundle centre curve shifted by `offset`).
+    #[allow(clippy::too_many_arguments)]
+    fn draw_wire(
+        &self,
+        canvas: &mut Canvas,
+        pose: &CameraPose,
+        fr: &Frustum,
+        wire: &WireSpan,
+        offset: &Vector3<f64>,
+        swing: f64,
+        rgb: [f32; 3],
+        mask: MaskWrite,
+    ) {
+        let l = wire.catenary.span_m;
+        let coarse = ((l / 2.0).ceil() as usize).max(1);
+        let r_m = wire.diameter_m / 2.0;
+        let f = self.camera.f_px;
+        let point = |x: f64| wire.centre_at(x, swing) + offset;
+        let mut pieces = Vec::new();
+        for k in 0..coarse {
+            let (xa, xb) = (l * k as f64 / coarse as f64, l * (k + 1) as f64 / coarse as f64);
+            let (a, b) = (pose.to_camera(&point(xa)), pose.to_camera(&point(xb)));
+            let Some((t0, t1)) = fr.clip(&a, &b) else {
+                continue;
+            };
+            let (pa, pb) = (a + (b - a) * t0, a + (b - a) * t1);
+            let len_px =
+                f * ((pa.x / pa.z - pb.x / pb.z).powi(2) + (pa.y / pa.z - pb.y / pb.z).powi(2)).sqrt();
+            let n = ((len_px / PIECE_PX).ceil() as usize).clamp(1, 4096);
+            let mut prev: Option<(Vector2<f64>, f64)> = None;
+            for j in 0..=n {
+                let t = t0 + (t1 - t0) * j as f64 / n as f64;
+                let p = pose.to_camera(&point(xa + (xb - xa) * t));
+                if p.z < fr.near * 0.5 {
+                    prev = None;
+                    continue;
+                }
+                let Some(px) = self.camera.project(&p) else {
+                    prev = None;
+                    continue;
+                };
+                let r_px = f * r_m / p.z;
+                if let Some((q, rq)) = prev {
+                    pieces.push(Capsule2 {
+                        p0: [q.x, q.y],
+                        p1: [px.x, px.y],
+                        r0: rq,
+                        r1: r_px,
+                    });
+                }
+                prev = Some((px, r_px));
+            }
+        }
+        for p in &pieces {
+            canvas.draw_capsule(p, rgb, Some(mask));
+        }
+    }
+
+    /// Renders a window of the frame seen from `pose`.
+    pub fn render(&self, pose: &CameraPose, opts: &RenderOptions, vp: &Viewport) -> RenderedView {
+        let mut canvas = Canvas::new(vp.x0, vp.y0, vp.width as usize, vp.height as usize);
+        background::fill_background(
+            &mut canvas,
+            &self.camera,
+            &pose.world_from_camera,
+            &pose.centre_enu,
+            &self.world.terrain,
+            &self.shader,
+        );
+        let fr = Frustum::new(&self.camera, vp, 64.0);
+        let mut pieces = Vec::new();
+        if opts.towers {
+            for (i, parts) in self.towers.iter().enumerate() {
+                let base = self.world.towers[i].base_enu;
+                let near = pose.to_camera(&(base + Vector3::z() * self.world.towers[i].top_h_m * 0.5));
+                if near.z < -60.0 || near.norm() > 1500.0 {
+                    continue;
+                }
+                for c in parts {
+                    pieces.clear();
+                    self.capsule_pieces(pose, &fr, c, &mut pieces);
+                    for p in &pieces {
+                        canvas.draw_capsule(p, c.rgb, c.mask);
+                    }
+                }
+            }
+        }
+        let swing = self.world.swing_rad(opts.time_s);
+        let conductor = MaskWrite {
+            class: class::CONDUCTOR,
+            instance: 0,
+        };
+        for span in &self.world.spans {
+            for ph in &span.phases {
+                for o in &ph.wire.offsets {
+                    self.draw_wire(&mut canvas, pose, &fr, &ph.wire, o, swing, self.conductor_rgb, conductor);
+                }
+            }
+        }
+        if opts.dampers {
+            for c in &self.dampers {
+                pieces.clear();
+                self.capsule_pieces(pose, &fr, c, &mut pieces);
+                for p in &pieces {
+                    canvas.draw_capsule(p, c.rgb, c.mask);
+                }
+            }
+        }
+        // Spacers: instantaneous position under wind.
+        let mut truths = Vec::new();
+        let jitter = self.world.wind.spacer_jitter_m;
+        for span in &self.world.spans {
+            for ph in &span.phases {
+                for sp in &ph.spacers {
+                    let phase = f64::from(sp.instance_id) * 1.618;
+                    let dx = jitter * (std::f64::consts::TAU * opts.time_s / 3.7 + phase).sin() * 2f64.sqrt();
+                    let x = sp.x_m + dx;
+                    let c = ph.wire.centre_at(x, swing);
+                    let Some((px, depth)) = self.project(pose, &c) else {
+                        continue;
+                    };
+                    let parts =
+                        parts::spacer_parts(&c, &ph.wire.tangent_at(x), &sp.clamp_offsets, &self.spacer_style, sp.instance_id);
+                    pieces.clear();
+                    for part in &parts {
+                        self.capsule_pieces(pose, &fr, part, &mut pieces);
+                    }
+                    if pieces.is_empty() {
+                        continue;
+                    }
+                    // Full (unclipped) area from the parts clipped only to the near plane and a wide frustum.
+                    let wide = Frustum {
+                        lx: -10.0,
+                        hx: 10.0,
+                        ly: -10.0,
+                        hy: 10.0,
+                        near: 0.3,
+                    };
+                    let mut all = Vec::new();
+                    for part in &parts {
+                        self.capsule_pieces(pose, &wide, part, &mut all);
+                    }
+                    let full_px = Canvas::unclipped_area(&all);
+                    for p in &pieces {
+                        canvas.draw_capsule(p, self.spacer_style.rgb, parts[0].mask);
+                    }
+                    truths.push(SpacerTruth {
+                        instance_id: sp.instance_id,
+                        span: sp.span,
+                        phase: sp.phase.clone(),
+                        index: sp.index,
+                        centre_px: [px.x, px.y],
+                        depth_m: depth,
+                        centre_enu: [c.x, c.y, c.z],
+                        visible_px: 0,
+                        full_px,
+                        visibility: 0.0,
+                    });
+                }
+            }
+        }
+        let ground_wire = MaskWrite {
+            class: class::BACKGROUND,
+            instance: 0,
+        };
+        for span in &self.world.spans {
+            for gw in &span.ground_wires {
+                self.draw_wire(&mut canvas, pose, &fr, gw, &Vector3::zeros(), swing * 0.8, [0.45, 0.45, 0.45], ground_wire);
+            }
+        }
+        // Visible pixel counts from the final instance mask.
+        let mut counts = std::collections::HashMap::<u16, usize>::new();
+        for id in canvas.instance.iter().filter(|i| **i != 0) {
+            *counts.entry(*id).or_default() += 1;
+        }
+        for t in &mut truths {
+            t.visible_px = counts.get(&t.instance_id).copied().unwrap_or(0);
+            t.visibility = if t.full_px > 0 {
+                (t.visible_px as f64 / t.full_px as f64).min(1.0)
+            } else {
+                0.0
+            };
+        }
+        truths.retain(|t| t.visible_px > 0);
+        effects::apply(&mut canvas, &opts.effects);
+        RenderedView {
+            canvas,
+            spacers: truths,
+        }
+    }
+}

@@ -1,0 +1,333 @@
+//! The survey runner: world files, then the ground, the impaired link and the onboard as separate processes
+//! on loopback UDP (signing on), the autopilot's telemetry paced in simulated time ahead of the frames, the
+//! frames rendered and piped as raw rgb24 into the onboard, and at the end the final per-span table.
+//!
+//! ```text
+//!  autopilot emulator ──UDP telemetry──> onboard ──UDP──> link emulator ──UDP──> ground
+//!  renderer ──rgb24 on stdin──────────────^        <──acks/nacks (impaired)──┘
+//! ```
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use sagscope_protocol::carrier::SigningKey;
+
+use crate::cli;
+use crate::flight::Trajectory;
+use crate::render::effects::Effects;
+use crate::render::{RenderOptions, Viewport};
+use crate::scenario::Scenario;
+use crate::sensors::SensorModel;
+use crate::survey::overrides::apply_overrides;
+use crate::survey::table::{SpanRow, read_spans_csv};
+use crate::world::World;
+
+/// Options of a survey run.
+#[derive(Debug, Clone)]
+pub struct SurveyOptions {
+    /// Scenario file.
+    pub scenario: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Seed (replaces the scenario's).
+    pub seed: Option<u64>,
+    /// `key.path=value` overrides.
+    pub sets: Vec<String>,
+    /// The ONNX segmenter.
+    pub model: PathBuf,
+    /// The program to re-execute for `onboard` and `ground serve` (normally `current_exe()`).
+    pub exe: PathBuf,
+    /// Kill the ground (SIGKILL) when this many frames have been written, and start it again.
+    pub restart_ground_at_frame: Option<usize>,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+/// What a survey run produced.
+#[derive(Debug, Clone)]
+pub struct SurveyOutcome {
+    /// Rows of `spans.csv`.
+    pub spans: Vec<SpanRow>,
+    /// `spans.csv`.
+    pub spans_csv: PathBuf,
+    /// Frames rendered and piped.
+    pub frames: usize,
+    /// The onboard's final `REPORT` line (JSON), if it printed one.
+    pub onboard_report: Option<serde_json::Value>,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+}
+
+/// Loads a scenario with overrides and seed applied.
+pub fn load_scenario(path: &Path, sets: &[String], seed: Option<u64>) -> Result<Scenario> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = apply_overrides(&text, sets)?;
+    let mut s = Scenario::from_toml(&text).with_context(|| format!("scenario {}", path.display()))?;
+    if let Some(seed) = seed {
+        s.seed = seed;
+    }
+    Ok(s)
+}
+
+fn free_udp_port() -> Result<u16> {
+    Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// The onboard configuration the survey gives the onboard: the scenario's camera and origin.
+pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
+    let c = s.camera.camera_model()?;
+    Ok(format!(
+        "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
+         p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\n\
+         origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[uplink]\ndrain_timeout_ms = 120000\n",
+        c.width_px, c.height_px, c.f_px, c.x0_px, c.y0_px, c.k1, c.k2, c.p1, c.p2, c.a, c.b,
+        s.origin.lat_deg, s.origin.lon_deg, s.origin.h_m
+    ))
+}
+
+struct Ground {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    reader: Option<std::thread::JoinHandle<Option<PathBuf>>>,
+}
+
+fn spawn_ground(exe: &Path, args: &[String], solved: Arc<AtomicU64>) -> Result<Ground> {
+    let mut child = Command::new(exe)
+        .arg("ground")
+        .arg("serve")
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the ground")?;
+    let stdin = child.stdin.take();
+    let stdout = child.stdout.take().context("ground stdout")?;
+    let reader = std::thread::spawn(move || {
+        let mut csv = None;
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if let Some(n) = line.strip_prefix("SOLVED ") {
+                solved.store(n.trim().parse().unwrap_or(0), Ordering::Relaxed);
+            } else if let Some(p) = line.strip_prefix("REPORTS ") {
+                csv = Some(PathBuf::from(p.trim()));
+            }
+        }
+        csv
+    });
+    Ok(Ground {
+        child,
+        stdin,
+        reader: Some(reader),
+    })
+}
+
+/// Runs a survey end to end through separate processes.
+pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
+    let wall0 = Instant::now();
+    let s = load_scenario(&opts.scenario, &opts.sets, opts.seed)?;
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    for stale in ["ground.db", "ground.db-wal", "ground.db-shm", "spans.csv"] {
+        let _ = std::fs::remove_file(out.join(stale));
+    }
+    let _ = std::fs::remove_dir_all(out.join("spool"));
+
+    // World files, key, onboard configuration.
+    let world = World::build(&s).context("building the world")?;
+    crate::ledger::write_world(
+        &world,
+        &s.name,
+        s.terrain.grid_step_m,
+        s.terrain.corridor_half_width_m,
+        out,
+    )?;
+    let mut rng = ChaCha20Rng::seed_from_u64(s.seed ^ 0x5a65_7973);
+    let mut key = [0u8; 32];
+    rng.fill_bytes(&mut key);
+    let key_file = out.join("signing.key");
+    std::fs::write(&key_file, SigningKey(key).to_hex() + "\n")?;
+    let onboard_toml = out.join("onboard.toml");
+    std::fs::write(&onboard_toml, onboard_config_toml(&s)?)?;
+
+    // Ports.
+    let ground_port = free_udp_port()?;
+    let link_port = free_udp_port()?;
+    let telemetry_port = free_udp_port()?;
+    let p = |x: &Path| x.display().to_string();
+    let ground_args: Vec<String> = vec![
+        "--listen".into(),
+        format!("udpin:127.0.0.1:{ground_port}"),
+        "--key-file".into(),
+        p(&key_file),
+        "--db".into(),
+        p(&out.join("ground.db")),
+        "--towers".into(),
+        p(&out.join("towers.csv")),
+        "--terrain".into(),
+        p(&out.join("terrain.csv")),
+        "--truth".into(),
+        p(&out.join("truth.json")),
+        "--out".into(),
+        p(out),
+    ];
+    let solved = Arc::new(AtomicU64::new(0));
+    let mut ground = spawn_ground(&opts.exe, &ground_args, solved.clone())?;
+
+    // The impaired link, both directions.
+    let link_cfg = s.link;
+    let link_seed = s.seed;
+    let listen: SocketAddr = ([127, 0, 0, 1], link_port).into();
+    let forward: SocketAddr = ([127, 0, 0, 1], ground_port).into();
+    std::thread::Builder::new()
+        .name("link".into())
+        .spawn(move || crate::forwarder::run(listen, forward, link_cfg, link_seed, None))?;
+
+    // The onboard.
+    let (w, h) = {
+        let c = s.camera.camera_model()?;
+        (c.width_px, c.height_px)
+    };
+    let mut onboard = Command::new(&opts.exe)
+        .arg("onboard")
+        .args(["--telemetry", &format!("udpin:127.0.0.1:{telemetry_port}")])
+        .args(["--source", "video:-"])
+        .args(["--size", &format!("{w}x{h}")])
+        .args(["--fps", &format!("{}", s.flight.frame_rate_hz)])
+        .args(["--t0-us", &format!("{}", s.flight.start_time_us)])
+        .args(["--uplink", &format!("udpout:127.0.0.1:{link_port}")])
+        .args(["--key-file", &p(&key_file)])
+        .args(["--spool", &p(&out.join("spool"))])
+        .args(["--model", &p(&opts.model)])
+        .args(["--config", &p(&onboard_toml)])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the onboard")?;
+    let mut frames_in = onboard.stdin.take().context("onboard stdin")?;
+    let onboard_out = onboard.stdout.take().context("onboard stdout")?;
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+    let onboard_reader = std::thread::spawn(move || {
+        let mut report = None;
+        for line in BufReader::new(onboard_out).lines() {
+            let Ok(line) = line else { break };
+            if line.trim() == "READY" {
+                let _ = ready_tx.send(());
+            } else if let Some(j) = line.strip_prefix("REPORT ") {
+                report = serde_json::from_str::<serde_json::Value>(j).ok();
+            }
+        }
+        report
+    });
+    if ready_rx.recv_timeout(Duration::from_secs(120)).is_err() {
+        let _ = onboard.kill();
+        bail!("the onboard did not become ready");
+    }
+
+    // Telemetry and frames, paced in simulated time.
+    let scene = cli::scene(&s)?;
+    let tr = Trajectory::new(scene.world(), &s.flight);
+    let sensors = SensorModel::new(&s.sensors, tr.duration_s(), s.seed);
+    let mut ap = cli::autopilot(&s)?;
+    let telemetry = UdpSocket::bind("127.0.0.1:0")?;
+    let telemetry_to: SocketAddr = ([127, 0, 0, 1], telemetry_port).into();
+    let n_frames = tr.frame_count();
+    let vp = Viewport::full(scene.camera());
+    let bars = MultiProgress::new();
+    if !opts.progress {
+        bars.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let style = ProgressStyle::with_template("{prefix:>16} [{bar:40}] {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let frame_bar = bars.add(ProgressBar::new(n_frames as u64));
+    frame_bar.set_style(style.clone());
+    frame_bar.set_prefix("frames rendered");
+    let span_bar = bars.add(ProgressBar::new(world.spans.len() as u64));
+    span_bar.set_style(style);
+    span_bar.set_prefix("spans solved");
+    for k in 0..n_frames {
+        let nominal_us =
+            s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
+        let horizon_us = nominal_us + 500_000;
+        while ap.next_time_us() <= horizon_us {
+            let next = ap.next_time_us();
+            for m in ap.emit_until(next) {
+                let _ = telemetry.send_to(&m.to_bytes(), telemetry_to);
+            }
+        }
+        let true_us = nominal_us as f64 - sensors.capture_delay_us(k as u64);
+        let t_s = (true_us - s.flight.start_time_us as f64) / 1e6;
+        let pose = tr.state(t_s).camera_pose(&sensors.boresight);
+        let options = RenderOptions {
+            time_s: t_s,
+            effects: Effects {
+                exposure: s.camera.exposure as f32,
+                noise_sigma: s.camera.noise_sigma as f32,
+                blur_px: s.camera.blur_px,
+                jpeg_quality: s.camera.jpeg_quality,
+                seed: s.seed ^ k as u64,
+                ..Default::default()
+            },
+            towers: true,
+            dampers: true,
+        };
+        let view = scene.render(&pose, &options, &vp);
+        frames_in
+            .write_all(&view.canvas.rgb)
+            .context("writing a frame to the onboard")?;
+        frame_bar.inc(1);
+        span_bar.set_position(solved.load(Ordering::Relaxed).min(world.spans.len() as u64));
+        if opts.restart_ground_at_frame == Some(k + 1) {
+            frame_bar.set_message("ground killed and restarted");
+            let _ = ground.child.kill();
+            let _ = ground.child.wait();
+            ground = spawn_ground(&opts.exe, &ground_args, solved.clone())?;
+        }
+    }
+    // A little telemetry past the last frame so its pose is bracketed.
+    let end_us = ap.next_time_us() + 1_000_000;
+    while ap.next_time_us() <= end_us {
+        let next = ap.next_time_us();
+        for m in ap.emit_until(next) {
+            let _ = telemetry.send_to(&m.to_bytes(), telemetry_to);
+        }
+    }
+    drop(frames_in);
+    frame_bar.set_message("waiting for the onboard to drain");
+    let status = onboard.wait()?;
+    let onboard_report = onboard_reader.join().ok().flatten();
+    if !status.success() {
+        bail!("the onboard failed: {status}");
+    }
+    frame_bar.finish_with_message("onboard drained");
+
+    // Stop the ground cleanly: end of its stdin.
+    drop(ground.stdin.take());
+    let gstatus = ground.child.wait()?;
+    let csv = ground.reader.take().and_then(|r| r.join().ok()).flatten();
+    if !gstatus.success() {
+        bail!("the ground failed: {gstatus}");
+    }
+    span_bar.set_position(solved.load(Ordering::Relaxed).min(world.spans.len() as u64));
+    span_bar.finish();
+    let spans_csv = csv.unwrap_or_else(|| out.join("spans.csv"));
+    let spans = read_spans_csv(&spans_csv)
+        .with_context(|| format!("reading {}", spans_csv.display()))?;
+    Ok(SurveyOutcome {
+        spans,
+        spans_csv,
+        frames: n_frames,
+        onboard_report,
+        wall_s: wall0.elapsed().as_secs_f64(),
+    })
+}
