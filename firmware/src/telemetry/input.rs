@@ -4,7 +4,7 @@
 
 use super::buffer::{BufferConfig, PushOutcome, TelemetryBuffer};
 use super::sample::{Sample, SampleError, decode};
-use mavlink::common::{HEARTBEAT_DATA, MavAutopilot, MavMessage, MavState, MavType};
+use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavMessage, MavState, MavType};
 use mavlink::error::MessageReadError;
 use mavlink::{Connectable, ConnectionAddress, MavConnection, MavHeader};
 use std::io;
@@ -225,7 +225,7 @@ fn reader_loop(
 ) {
     let mut last_heartbeat: Option<Instant> = None;
     let header = MavHeader {
-        system_id,
+        system_id: system_id.into(),
         component_id,
         sequence: 0,
     };
@@ -235,7 +235,7 @@ fn reader_loop(
                 custom_mode: 0,
                 mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
                 autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: mavlink::common::MavModeFlag::empty(),
+                base_mode: mavlink::dialects::common::MavModeFlag::empty(),
                 system_status: MavState::MAV_STATE_ACTIVE,
                 mavlink_version: 3,
             });

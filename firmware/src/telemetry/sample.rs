@@ -4,7 +4,7 @@
 //! quaternion) before it can reach the pose interpolation: a message with a NaN or a sentinel
 //! value is rejected with a [`SampleError`] and counted, never interpolated.
 
-use mavlink::common::{GimbalDeviceFlags, GpsFixType, MavMessage};
+use mavlink::dialects::common::{GimbalDeviceFlags, GpsFixType, MavMessage};
 use nalgebra::UnitQuaternion;
 use sagscope_protocol::frames::quat_from_mavlink;
 
@@ -188,7 +188,7 @@ pub fn fix_type_number(fix: GpsFixType) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::common::{ATTITUDE_QUATERNION_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA};
+    use mavlink::dialects::common::{ATTITUDE_QUATERNION_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA};
 
     #[test]
     fn nan_quaternion_is_rejected() {
