@@ -1,0 +1,85 @@
+//! End-to-end survey on `scenarios/smoke.toml` through the real programs: the sim binary re-executes itself
+//! as the onboard and the ground (separate processes on loopback UDP, signing on), with 10 % packet loss and
+//! a jittery, reordering link. The same survey runs twice: uninterrupted, and with the ground killed
+//! (SIGKILL) and restarted mid-survey. Both must give every span within bounds, the same sags, and the
+//! onboard must end with nothing unacknowledged.
+//!
+//! The test builds the `sagscope-sim` binary of the current profile first (the survey needs a program to
+//! re-execute), so the first run includes that link step.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use sagscope_sim::survey::runner::{SurveyOptions, SurveyOutcome, run_survey};
+use sagscope_sim::survey::table::accuracy;
+
+fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the workspace")
+        .to_path_buf()
+}
+
+fn sim_binary() -> PathBuf {
+    let root = workspace_root();
+    let status = Command::new(env!("CARGO"))
+        .current_dir(&root)
+        .args(["build", "-p", "sagscope-sim", "--bin", "sagscope-sim"])
+        .status()
+        .expect("running cargo build");
+    assert!(status.success(), "building sagscope-sim failed");
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let exe = target.join("debug").join(format!("sagscope-sim{}", std::env::consts::EXE_SUFFIX));
+    assert!(exe.exists(), "{} missing", exe.display());
+    exe
+}
+
+fn survey(exe: &PathBuf, out: PathBuf, restart: Option<usize>) -> SurveyOutcome {
+    let root = workspace_root();
+    let opts = SurveyOptions {
+        scenario: root.join("scenarios/smoke.toml"),
+        out,
+        seed: Some(11),
+        sets: vec![
+            "link.loss=0.1".into(),
+            "link.latency_ms=20.0".into(),
+            "link.jitter_ms=10.0".into(),
+            "link.reorder=0.05".into(),
+        ],
+        model: root.join("models/spacer-seg-int8.onnx"),
+        exe: exe.clone(),
+        restart_ground_at_frame: restart,
+        progress: false,
+    };
+    run_survey(&opts).expect("survey")
+}
+
+#[test]
+fn smoke_survey_with_loss_and_a_ground_restart() {
+    let exe = sim_binary();
+    let dir = tempfile::tempdir().unwrap();
+    let plain = survey(&exe, dir.path().join("plain"), None);
+    let restarted = survey(&exe, dir.path().join("restarted"), Some(plain.frames / 2));
+
+    for (name, run) in [("uninterrupted", &plain), ("restarted", &restarted)] {
+        let report = run.onboard_report.as_ref().expect("onboard REPORT line");
+        assert_eq!(report["unacked"], 0, "{name}: onboard left unacknowledged messages: {report}");
+        let acc = accuracy(&run.spans, 2);
+        assert_eq!(acc.n_missing, 0, "{name}: spans missing: {:?}", run.spans);
+        for r in &run.spans {
+            let pct = r.error_pct.expect("error_pct");
+            assert!(pct.abs() < 3.0, "{name}: span {} phase {} error {pct:.2} %", r.span, r.phase);
+        }
+        assert!(acc.mean_abs_error_m < 0.08, "{name}: mean |error| {} m", acc.mean_abs_error_m);
+    }
+    // The restart changes nothing: same keyframes stored, same solution.
+    assert_eq!(plain.spans.len(), restarted.spans.len());
+    for (a, b) in plain.spans.iter().zip(&restarted.spans) {
+        assert_eq!((a.span, &a.phase), (b.span, &b.phase));
+        let (sa, sb) = (a.sag_m.unwrap(), b.sag_m.unwrap());
+        assert!((sa - sb).abs() < 1e-3, "span {}: {sa} vs {sb} after the restart", a.span);
+        assert_eq!(a.n_spacers, b.n_spacers);
+    }
+}
