@@ -82,7 +82,8 @@ def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ce + 0.5 * dice
 
 
-def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, seed: int, log, crop: int):
+def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, seed: int, log, crop: int,
+          max_lr: float = 4e-3):
     torch.manual_seed(seed)
     g = torch.Generator().manual_seed(seed)
     images = torch.from_numpy(train_set["images"])  # N H W 3 u8
@@ -94,7 +95,6 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
     steps_per_epoch = n // batch
     total_steps = steps_per_epoch * max_epochs
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=1e-4)
-    max_lr = 4e-3
     model = model.to(memory_format=torch.channels_last)
     model.train()
     t0 = time.time()
@@ -198,6 +198,8 @@ def main():
     ap.add_argument("--minutes", type=float, default=38.0, help="training time budget")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--crop", type=int, default=128, help="training crop (multiple of 16)")
+    ap.add_argument("--resume", type=Path, help="start from this state dict (fine-tuning)")
+    ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     if args.quick:
@@ -224,9 +226,12 @@ def main():
         f"({time.time() - t_start:.0f} s)")
 
     model = SagSeg()
+    if args.resume:
+        model.load_state_dict(torch.load(args.resume))
+        log(f"resumed from {args.resume}")
     info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model))
     log(f"model: {info}")
-    tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop)
+    tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop, args.lr)
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)
     torch.save(model.state_dict(), args.data / "sagseg.pt")

@@ -110,10 +110,7 @@ impl Segmenter {
             height_px: h,
             reason: format!("{e:#}"),
         };
-        let typed = self
-            .model
-            .clone()
-            .with_input_fact(0, f32::fact([1, 3, h as usize, w as usize]).into())
+        let typed = concrete_model(&self.model, w, h)
             .and_then(|m| m.into_optimized())
             .map_err(plan_err)?;
         let fact = typed.output_fact(0).map_err(plan_err)?;
@@ -287,6 +284,19 @@ impl Segmenter {
             tiles_skipped: (grid.tiles.len() - to_run.len()) as u32,
         })
     }
+}
+
+/// The model with every shape fact it declared dropped and a concrete `[1, 3, h, w]` input:
+/// onnxruntime's quantizer writes intermediate shapes with a symbolic batch `n`, which tract
+/// would otherwise refuse to unify with the concrete batch of 1.
+fn concrete_model(model: &InferenceModel, w: u32, h: u32) -> TractResult<InferenceModel> {
+    let mut m = model.clone();
+    for id in 0..m.nodes().len() {
+        for slot in 0..m.nodes()[id].outputs.len() {
+            m.set_outlet_fact(OutletId::new(id, slot), InferenceFact::default())?;
+        }
+    }
+    m.with_input_fact(0, f32::fact([1, 3, h as usize, w as usize]).into())
 }
 
 /// The network input for one tile: NCHW float32 RGB, `value / 255`, pixels past the frame
