@@ -9,6 +9,7 @@
 pub mod capture;
 pub mod core;
 pub mod decode;
+pub mod pipeline;
 pub mod solver;
 pub mod survey;
 

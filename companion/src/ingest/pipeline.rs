@@ -1,0 +1,167 @@
+//! The real solver of the ground loop: stored keyframes → [`solve_survey`] (association, triangulation,
+//! bundle adjustment) → per span and phase [`fit_span`] → span records whose `detail` is the full
+//! [`SpanReport`] (so reports can be rebuilt from the store).
+
+use std::collections::BTreeMap;
+
+use nalgebra::{UnitQuaternion, Vector2};
+use sagscope_protocol::geodesy::LocalFrame;
+
+use super::solver::{SolveOutcome, SolverError, SurveySolver};
+use super::survey::solve_keyframes;
+use crate::ledger::{LedgerEnu, TowerLedger};
+use crate::report::SpanReport;
+use crate::solve::{SolveConfig, SpacerEstimate, SurveyInput, solve_survey};
+use crate::span::{AttachHeight, Attachments, GroundModel, SpanConfig, SpanPoint, fit_span};
+use crate::store::{KeyframeRecord, SessionRecord, SpanRecord};
+
+/// 1σ assumed for a ledger attachment height, metres.
+pub const LEDGER_ATTACH_SIGMA_M: f64 = 0.05;
+
+/// Reference sags (span from 1, phase name) → metres, e.g. from the sim's `truth.json`.
+pub type ReferenceSags = BTreeMap<(u32, String), f64>;
+
+/// Geometry solve + span fit with fixed settings.
+#[derive(Debug, Clone)]
+pub struct PipelineSolver {
+    pub ledger: TowerLedger,
+    /// Terrain points as `terrain.csv` text (contract 2), converted per session origin.
+    pub terrain_csv: Option<String>,
+    pub reference: ReferenceSags,
+    pub solve: SolveConfig,
+    pub span: SpanConfig,
+    /// The settings as written to each solution.
+    pub settings_json: serde_json::Value,
+}
+
+impl SurveySolver for PipelineSolver {
+    fn settings(&self) -> serde_json::Value {
+        self.settings_json.clone()
+    }
+
+    fn solve(
+        &mut self,
+        session: &SessionRecord,
+        keyframes: &[KeyframeRecord],
+    ) -> Result<SolveOutcome, SolverError> {
+        let frame = LocalFrame::new(session.header.origin);
+        let ledger = self.ledger.to_enu(&frame);
+        let [w, x, y, z] = session.header.boresight_wxyz;
+        let input = SurveyInput {
+            camera: session.header.camera,
+            boresight: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+            keyframes: solve_keyframes(keyframes),
+            ledger: ledger.clone(),
+        };
+        let solution = solve_survey(&input, &self.solve).map_err(|e| SolverError(e.to_string()))?;
+        let ground = match &self.terrain_csv {
+            Some(text) => Some(
+                GroundModel::from_csv_str(text, &frame)
+                    .map_err(|e| SolverError(format!("terrain: {e}")))?,
+            ),
+            None => None,
+        };
+        let mut groups: BTreeMap<(usize, usize), Vec<&SpacerEstimate>> = BTreeMap::new();
+        for s in &solution.spacers {
+            groups.entry((s.span, s.phase)).or_default().push(s);
+        }
+        let mut spans = Vec::new();
+        for ((span, phase), spacers) in groups {
+            spans.push(self.fit_one(&ledger, span, phase, &spacers, ground.as_ref())?);
+        }
+        let st = &solution.stats;
+        let summary = serde_json::json!({
+            "n_keyframes": st.n_keyframes,
+            "n_detections": st.n_detections,
+            "n_associated": st.n_associated,
+            "n_tracks_rejected": st.n_tracks_rejected,
+            "n_spacers": solution.spacers.len(),
+            "ba_iterations": st.ba_iterations,
+            "initial_cost": st.initial_cost,
+            "final_cost": st.final_cost,
+            "reprojection_rms_px": st.reprojection_rms_px,
+            "variance_factor": st.variance_factor,
+            "wall_time_s": st.wall_time_s,
+        });
+        Ok(SolveOutcome { spans, summary })
+    }
+}
+
+impl PipelineSolver {
+    fn fit_one(
+        &self,
+        ledger: &LedgerEnu,
+        span: usize,
+        phase: usize,
+        spacers: &[&SpacerEstimate],
+        ground: Option<&GroundModel>,
+    ) -> Result<SpanRecord, SolverError> {
+        let (ta, tb) = ledger
+            .span_towers(span)
+            .ok_or_else(|| SolverError(format!("spacers assigned to unknown span {span}")))?;
+        let phase_name = spacers
+            .iter()
+            .find_map(|s| s.phase_name.clone())
+            .or_else(|| ledger.phase_names(span).get(phase).cloned())
+            .unwrap_or_else(|| format!("P{}", phase + 1));
+        let attach = |t: &crate::ledger::TowerEnu| {
+            t.attach_heights_m
+                .iter()
+                .find(|(name, _)| *name == phase_name)
+                .map(|(_, h)| AttachHeight {
+                    up_m: t.ground_m.z + h,
+                    sigma_m: LEDGER_ATTACH_SIGMA_M,
+                })
+        };
+        let attachments = Attachments {
+            a: attach(ta),
+            b: attach(tb),
+            tower_a_xy_m: Vector2::new(ta.ground_m.x, ta.ground_m.y),
+            tower_b_xy_m: Vector2::new(tb.ground_m.x, tb.ground_m.y),
+        };
+        let points: Vec<SpanPoint> = spacers
+            .iter()
+            .map(|s| SpanPoint {
+                id: s.id as u64,
+                position_m: s.position_m,
+                covariance_m2: s.covariance_m2,
+            })
+            .collect();
+        let result = fit_span(&points, &attachments, &self.span, ground)
+            .map_err(|e| SolverError(format!("span {span} phase {phase_name}: {e}")))?;
+        let span_u32 = u32::try_from(span).unwrap_or(u32::MAX);
+        let report = SpanReport {
+            span: span_u32,
+            phase: phase_name.clone(),
+            from_tower: ta.id.clone(),
+            to_tower: tb.id.clone(),
+            true_sag_m: self.reference.get(&(span_u32, phase_name.clone())).copied(),
+            result,
+        };
+        let r = &report.result;
+        Ok(SpanRecord {
+            span: span_u32,
+            phase: phase_name,
+            from_tower: ta.id.clone(),
+            to_tower: tb.id.clone(),
+            true_sag_m: report.true_sag_m,
+            sag_m: r.sag_m,
+            parabola_sag_m: r.parabola.as_ref().map(|c| c.sag.sag_m),
+            catenary_sag_m: r.catenary.as_ref().map(|c| c.sag.sag_m),
+            perp_sag_m: r.reported().map(|c| c.sag.perp_sag_m),
+            sigma_m: r.sigma_m,
+            n_spacers: u32::try_from(r.n_spacers).unwrap_or(u32::MAX),
+            status: r.status.label().to_owned(),
+            detail: serde_json::to_value(&report)
+                .map_err(|e| SolverError(format!("span report: {e}")))?,
+        })
+    }
+}
+
+/// Rebuilds the span reports stored in a solution's span details (skips details that are not reports).
+pub fn span_reports(spans: &[SpanRecord]) -> Vec<SpanReport> {
+    spans
+        .iter()
+        .filter_map(|s| serde_json::from_value(s.detail.clone()).ok())
+        .collect()
+}
