@@ -24,6 +24,8 @@ float32 `[1, 3, H/2, W/2]` (0 background, 1 conductor, 2 spacer), output stride 
 - 1/16 res: 2×2 stride-2 conv → 64 ch, 3 blocks (dilation 1, 2, 4) — receptive field ≈ 200 px;
 - decoder: 1×1 conv + DepthToSpace(2) upsampling, added to the skip (no concat, no Resize);
 - head: one block at 1/4 res, 1×1 conv to 12 channels, DepthToSpace(2) → 3 logits at 1/2 res.
+- every convolution is followed by BatchNorm in training; the BNs are folded into the convolutions
+  before export, so the ONNX graph is Conv / Relu / Add / DepthToSpace only.
 
 No dense 3×3 convolution anywhere: every int8 convolution is a 1×1, a non-overlapping patch
 convolution or a depthwise one, which is what makes tract's int8 path cheap (see below).
