@@ -473,3 +473,84 @@ impl Scene {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    fn scene() -> Scene {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.toml");
+        let s = Scenario::load(&p).unwrap();
+        let w = World::build(&s).unwrap();
+        Scene::new(w, CameraModel::phantom4rtk(), &[Cover::Grass], 1)
+    }
+
+    #[test]
+    fn unoccluded_spacer_mask_centroid_matches_projected_centre() {
+        let sc = scene();
+        let mut checked = 0;
+        let spacers: Vec<_> = sc.world().spacers().cloned().collect();
+        for (k, sp) in spacers.iter().enumerate().take(4) {
+            // Look at the spacer from 12–20 m above and to the side, off the optical axis.
+            let c = sp.centre_enu;
+            let eye = c + Vector3::new(3.0 + k as f64, -4.0, 12.0 + 2.0 * k as f64);
+            let pose = CameraPose::look_at(eye, c + Vector3::new(1.5, 0.5, 0.0)).unwrap();
+            let opts = RenderOptions {
+                towers: false,
+                dampers: false,
+                ..Default::default()
+            };
+            let view = sc.render(&pose, &opts, &Viewport::full(sc.camera()));
+            let t = view.spacers.iter().find(|t| t.instance_id == sp.instance_id).unwrap();
+            assert!(t.visibility > 0.98, "unoccluded: {}", t.visibility);
+            let cv = &view.canvas;
+            let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+            for y in 0..cv.height {
+                for x in 0..cv.width {
+                    if cv.instance[y * cv.width + x] == sp.instance_id {
+                        n += 1.0;
+                        sx += x as f64;
+                        sy += y as f64;
+                    }
+                }
+            }
+            let (mx, my) = (sx / n, sy / n);
+            let err = ((mx - t.centre_px[0]).powi(2) + (my - t.centre_px[1]).powi(2)).sqrt();
+            assert!(err < 0.5, "centroid {mx:.2},{my:.2} vs {:?}: {err:.3} px", t.centre_px);
+            // The projection agrees with the camera model directly.
+            let (px, _) = sc.project(&pose, &c).unwrap();
+            assert!((px.x - t.centre_px[0]).abs() < 1e-9);
+            assert!(n > 500.0);
+            checked += 1;
+        }
+        assert_eq!(checked, 4);
+    }
+
+    #[test]
+    fn rendering_is_deterministic_and_conductors_are_masked() {
+        let sc = scene();
+        let sp = sc.world().spacers().next().unwrap().centre_enu;
+        let pose = CameraPose::look_at(sp + Vector3::new(0.0, -8.0, 14.0), sp + Vector3::new(0.0, 4.0, 0.0)).unwrap();
+        let vp = Viewport { x0: 1600, y0: 800, width: 640, height: 480 };
+        let a = sc.render(&pose, &RenderOptions::default(), &vp);
+        let b = sc.render(&pose, &RenderOptions::default(), &vp);
+        assert_eq!(a, b);
+        let conductor = a.canvas.class.iter().filter(|c| **c == class::CONDUCTOR).count();
+        assert!(conductor > 1000, "{conductor}");
+        // A window agrees with the same pixels of a larger window (before noise).
+        let mut opts = RenderOptions::default();
+        opts.effects.noise_sigma = 0.0;
+        let big = sc.render(&pose, &opts, &Viewport { x0: 1500, y0: 700, width: 900, height: 700 });
+        let small = sc.render(&pose, &opts, &vp);
+        let mut same = 0;
+        for y in 0..480 {
+            for x in 0..640 {
+                let i = y * 640 + x;
+                let j = (y + 100) * 900 + x + 100;
+                same += usize::from(small.canvas.class[i] == big.canvas.class[j]);
+            }
+        }
+        assert!(same as f64 / (640.0 * 480.0) > 0.999);
+    }
+}
