@@ -155,9 +155,9 @@ fn main() {
         ));
     }
     println!("{md}");
-    if let Some(p) = std::env::var_os("SAGSEG_BENCH_MD") {
-        if let Err(e) = std::fs::write(&p, &md) {
-            eprintln!("cannot write {}: {e}", Path::new(&p).display());
-        }
+    if let Some(p) = std::env::var_os("SAGSEG_BENCH_MD")
+        && let Err(e) = std::fs::write(&p, &md)
+    {
+        eprintln!("cannot write {}: {e}", Path::new(&p).display());
     }
 }

@@ -50,7 +50,7 @@ impl SegmenterConfig {
     /// Checks the settings; the segmenter refuses a config that fails.
     pub fn validate(&self) -> Result<(), SegmentError> {
         let err = |m: String| Err(SegmentError::Config(m));
-        if self.tile_px == 0 || self.tile_px % TILE_MULTIPLE_PX != 0 {
+        if self.tile_px == 0 || !self.tile_px.is_multiple_of(TILE_MULTIPLE_PX) {
             return err(format!(
                 "tile_px {} must be a positive multiple of {TILE_MULTIPLE_PX}",
                 self.tile_px
@@ -59,7 +59,7 @@ impl SegmenterConfig {
         if self.tile_px > 8192 {
             return err(format!("tile_px {} is larger than 8192", self.tile_px));
         }
-        if self.overlap_px % 2 != 0 || self.overlap_px * 2 >= self.tile_px {
+        if !self.overlap_px.is_multiple_of(2) || self.overlap_px * 2 >= self.tile_px {
             return err(format!(
                 "overlap_px {} must be even and less than half of tile_px {}",
                 self.overlap_px, self.tile_px

@@ -129,8 +129,8 @@ impl Segmenter {
             && shape[1] == NUM_CLASSES
             && shape[2] > 0
             && shape[3] > 0
-            && w as usize % shape[3] == 0
-            && h as usize % shape[2] == 0
+            && (w as usize).is_multiple_of(shape[3])
+            && (h as usize).is_multiple_of(shape[2])
             && w as usize / shape[3] == h as usize / shape[2];
         if !ok {
             return Err(SegmentError::OutputShape {

@@ -54,8 +54,8 @@ pub fn synthetic_frame(
         for x in 0..w {
             let n = (rng.unit() - 0.5) * 4.0;
             let i = (y * w + x) * 3;
-            for c in 0..3 {
-                frame.data[i + c] = (base[c] + n).clamp(0.0, 255.0) as u8;
+            for (c, b) in base.iter().enumerate() {
+                frame.data[i + c] = (b + n).clamp(0.0, 255.0) as u8;
             }
         }
     }
