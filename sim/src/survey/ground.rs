@@ -18,7 +18,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use sagscope_companion::config::GroundSettings;
 use sagscope_companion::ingest::pipeline::{PipelineSolver, ReferenceSags, span_reports};
-use sagscope_companion::ingest::solver::SessionSolution;
+use sagscope_companion::ingest::solver::{SessionSolution, SurveySolver};
 use sagscope_companion::ledger::TowerLedger;
 use sagscope_companion::replay::replay;
 use sagscope_companion::report::{self, ReportPaths, SurveyReport};
@@ -137,7 +137,8 @@ pub fn run_ground(args: &GroundArgs, stop: Arc<AtomicBool>) -> Result<GroundOutc
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let live_solver = Box::new(solver.clone());
+    let live_solver: Box<dyn SurveySolver> = Box::new(solver.clone());
+    let sink: Box<dyn SolutionSink> = Box::new(PrintSink);
     runtime.block_on(async {
         let link = UdpLink::open_str(&args.listen)
             .await
@@ -147,7 +148,7 @@ pub fn run_ground(args: &GroundArgs, stop: Arc<AtomicBool>) -> Result<GroundOutc
                 tokio::time::sleep(Duration::from_millis(50)).await;
             }
         };
-        service::run(config, link, Some(live_solver), Some(Box::new(PrintSink)), shutdown)
+        service::run(config, link, Some(live_solver), Some(sink), shutdown)
             .await
             .context("ground service")
     })?;
