@@ -8,7 +8,9 @@ use std::path::Path;
 use nalgebra::{Vector2, Vector3};
 
 use crate::ba::snavely::{SnavelyCamera, SnavelyModel};
-use crate::ba::{BaError, BundleState, Observation, RobustLoss, SolverOptions, TerminationReason, solve};
+use crate::ba::{
+    BaError, BundleState, Observation, RobustLoss, SolverOptions, TerminationReason, solve,
+};
 
 /// A parsed BAL problem.
 #[derive(Debug, Clone, PartialEq)]
@@ -183,7 +185,10 @@ impl BalProblem {
         };
         let (nc, np, no) = (tk.usize()?, tk.usize()?, tk.usize()?);
         // Every observation needs 4 tokens, camera 9, point 3, each at least 2 bytes with its separator.
-        let needed = no.saturating_mul(4).saturating_add(nc.saturating_mul(9)).saturating_add(np.saturating_mul(3));
+        let needed = no
+            .saturating_mul(4)
+            .saturating_add(nc.saturating_mul(9))
+            .saturating_add(np.saturating_mul(3));
         if nc == 0 || np == 0 || no == 0 || needed > text.len() / 2 + 1 {
             return Err(BalError::BadHeader {
                 cameras: nc,
@@ -256,11 +261,20 @@ pub fn solve_problem(problem: &mut BalProblem, opts: &BalOptions) -> Result<BalR
         loss: opts.loss,
         ..SolverOptions::default()
     };
-    let summary = solve(&SnavelyModel, &mut state, &problem.observations, &solver_opts)?;
+    let summary = solve(
+        &SnavelyModel,
+        &mut state,
+        &problem.observations,
+        &solver_opts,
+    )?;
     problem.cameras = state.cameras;
     problem.points = state.points;
     let centroid = problem.points.iter().sum::<Vector3<f64>>() / problem.points.len() as f64;
-    let max_point_distance = problem.points.iter().map(|p| (p - centroid).norm()).fold(0.0, f64::max);
+    let max_point_distance = problem
+        .points
+        .iter()
+        .map(|p| (p - centroid).norm())
+        .fold(0.0, f64::max);
     Ok(BalReport {
         cameras: problem.cameras.len(),
         points: problem.points.len(),
@@ -300,17 +314,32 @@ mod tests {
 
     #[test]
     fn truncated_and_garbage_files_are_errors() {
-        assert!(matches!(BalProblem::parse(""), Err(BalError::UnexpectedEnd { .. })));
+        assert!(matches!(
+            BalProblem::parse(""),
+            Err(BalError::UnexpectedEnd { .. })
+        ));
         let truncated = "1 1 1\n0 0 1 1\n0 0 0 0 0 1 1 0 0\n0 0          ";
-        assert!(matches!(BalProblem::parse(truncated), Err(BalError::UnexpectedEnd { .. })));
-        assert!(matches!(BalProblem::parse("1 1 x"), Err(BalError::BadNumber { .. })));
+        assert!(matches!(
+            BalProblem::parse(truncated),
+            Err(BalError::UnexpectedEnd { .. })
+        ));
+        assert!(matches!(
+            BalProblem::parse("1 1 x"),
+            Err(BalError::BadNumber { .. })
+        ));
         assert!(matches!(
             BalProblem::parse("1000000 1000000 1000000000\n"),
             Err(BalError::BadHeader { .. })
         ));
         let bad_index = "1 1 1\n3 0 1 1\n0 0 0 0 0 1 1 0 0\n0 0 0\n";
-        assert!(matches!(BalProblem::parse(bad_index), Err(BalError::BadNumber { .. })));
+        assert!(matches!(
+            BalProblem::parse(bad_index),
+            Err(BalError::BadNumber { .. })
+        ));
         let nan = "1 1 1\n0 0 nan 1\n0 0 0 0 0 1 1 0 0\n0 0 0\n";
-        assert!(matches!(BalProblem::parse(nan), Err(BalError::BadNumber { .. })));
+        assert!(matches!(
+            BalProblem::parse(nan),
+            Err(BalError::BadNumber { .. })
+        ));
     }
 }

@@ -61,7 +61,9 @@ pub struct SpanCoord {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LedgerError {
     /// The CSV header is not the contract's.
-    #[error("bad ledger header {found:?}: expected tower_id,lat_deg,lon_deg,ground_h_m[,attach_heights_m]")]
+    #[error(
+        "bad ledger header {found:?}: expected tower_id,lat_deg,lon_deg,ground_h_m[,attach_heights_m]"
+    )]
     BadHeader {
         /// The header line found.
         found: String,
@@ -204,10 +206,11 @@ impl TowerLedger {
         let (header_no, header) = lines.next().ok_or_else(|| LedgerError::BadHeader {
             found: String::new(),
         })?;
-        let header_fields: Vec<String> = split_csv_line(header.trim_start_matches('\u{feff}'), header_no)?
-            .into_iter()
-            .map(|s| s.trim().to_string())
-            .collect();
+        let header_fields: Vec<String> =
+            split_csv_line(header.trim_start_matches('\u{feff}'), header_no)?
+                .into_iter()
+                .map(|s| s.trim().to_string())
+                .collect();
         let expected = ["tower_id", "lat_deg", "lon_deg", "ground_h_m"];
         let ok = header_fields.len() >= 4
             && header_fields.len() <= 5
@@ -245,7 +248,8 @@ impl TowerLedger {
     /// optionally `attach_heights_m` (the CSV string form, or an object `{phase: height}` in order). The point's
     /// coordinates are `[lon, lat]` or `[lon, lat, h]`; `ground_h_m` wins over a third coordinate.
     pub fn from_geojson(text: &str) -> Result<Self, LedgerError> {
-        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| LedgerError::GeoJson(e.to_string()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| LedgerError::GeoJson(e.to_string()))?;
         let features = v
             .get("features")
             .and_then(|f| f.as_array())
@@ -263,11 +267,13 @@ impl TowerLedger {
                 .filter(|c| c.len() >= 2)
                 .ok_or_else(|| LedgerError::GeoJson(format!("feature {line}: bad coordinates")))?;
             let num = |x: &serde_json::Value, field| {
-                x.as_f64().filter(|v| v.is_finite()).ok_or(LedgerError::BadValue {
-                    line,
-                    field,
-                    value: x.to_string(),
-                })
+                x.as_f64()
+                    .filter(|v| v.is_finite())
+                    .ok_or(LedgerError::BadValue {
+                        line,
+                        field,
+                        value: x.to_string(),
+                    })
             };
             let lon = num(&coords[0], "lon_deg")?;
             let lat = num(&coords[1], "lat_deg")?;
@@ -333,7 +339,9 @@ impl TowerLedger {
         let mut ids: Vec<&str> = self.towers.iter().map(|t| t.id.as_str()).collect();
         ids.sort_unstable();
         match ids.windows(2).find(|w| w[0] == w[1]) {
-            Some(w) => Err(LedgerError::DuplicateId { id: w[0].to_string() }),
+            Some(w) => Err(LedgerError::DuplicateId {
+                id: w[0].to_string(),
+            }),
             None => Ok(()),
         }
     }
@@ -394,7 +402,12 @@ impl LedgerEnu {
     /// The span a point belongs to: the span whose extent (with `margin_m` beyond each tower) contains the
     /// point's along-span coordinate and whose line is closest horizontally. `None` if no span is within
     /// `max_across_m`.
-    pub fn assign_span(&self, p_m: &Vector3<f64>, margin_m: f64, max_across_m: f64) -> Option<SpanCoord> {
+    pub fn assign_span(
+        &self,
+        p_m: &Vector3<f64>,
+        margin_m: f64,
+        max_across_m: f64,
+    ) -> Option<SpanCoord> {
         (1..=self.n_spans())
             .filter_map(|s| self.span_coord(s, p_m))
             .filter(|c| c.along_m >= -margin_m && c.along_m <= c.length_m + margin_m)
@@ -442,20 +455,29 @@ mod tests {
     fn csv_round_trip_and_spans() {
         let ledger = TowerLedger::from_csv(CSV).unwrap();
         assert_eq!(ledger.towers.len(), 3);
-        assert_eq!(ledger.towers[0].attach_heights_m[1], ("M".to_string(), 32.0));
+        assert_eq!(
+            ledger.towers[0].attach_heights_m[1],
+            ("M".to_string(), 32.0)
+        );
         assert!(ledger.towers[2].attach_heights_m.is_empty());
         let frame = LocalFrame::new(ledger.towers[0].ground);
         let enu = ledger.to_enu(&frame);
         assert_eq!(enu.n_spans(), 2);
         let (dir, len) = enu.span_axis(1).unwrap();
-        assert!((dir.x - 1.0).abs() < 1e-3 && (len - 385.8).abs() < 2.0, "{dir:?} {len}");
+        assert!(
+            (dir.x - 1.0).abs() < 1e-3 && (len - 385.8).abs() < 2.0,
+            "{dir:?} {len}"
+        );
         // A point 10 m to the south of span 1's middle is on its right (looking east).
         let p = Vector3::new(len / 2.0, -10.0, 80.0);
         let c = enu.assign_span(&p, 5.0, 30.0).unwrap();
         assert_eq!(c.span, 1);
         assert!((c.across_m - 10.0).abs() < 0.1 && (c.along_m - len / 2.0).abs() < 0.1);
         assert_eq!(enu.phase_names(1), vec!["L", "M", "R"]);
-        assert!(enu.assign_span(&Vector3::new(len / 2.0, 200.0, 0.0), 5.0, 30.0).is_none());
+        assert!(
+            enu.assign_span(&Vector3::new(len / 2.0, 200.0, 0.0), 5.0, 30.0)
+                .is_none()
+        );
     }
 
     #[test]
@@ -465,11 +487,20 @@ mod tests {
             Err(LedgerError::BadHeader { .. })
         ));
         let dup = "tower_id,lat_deg,lon_deg,ground_h_m\nT1,30,114,5\nT1,30,114.1,5\n";
-        assert!(matches!(TowerLedger::from_csv(dup), Err(LedgerError::DuplicateId { .. })));
+        assert!(matches!(
+            TowerLedger::from_csv(dup),
+            Err(LedgerError::DuplicateId { .. })
+        ));
         let nan = "tower_id,lat_deg,lon_deg,ground_h_m\nT1,NaN,114,5\n";
-        assert!(matches!(TowerLedger::from_csv(nan), Err(LedgerError::BadValue { .. })));
+        assert!(matches!(
+            TowerLedger::from_csv(nan),
+            Err(LedgerError::BadValue { .. })
+        ));
         let quote = "tower_id,lat_deg,lon_deg,ground_h_m,attach_heights_m\nT1,30,114,5,\"L:3\n";
-        assert!(matches!(TowerLedger::from_csv(quote), Err(LedgerError::BadRow { .. })));
+        assert!(matches!(
+            TowerLedger::from_csv(quote),
+            Err(LedgerError::BadRow { .. })
+        ));
         let lat = "tower_id,lat_deg,lon_deg,ground_h_m\nT1,95,114,5\n";
         assert!(TowerLedger::from_csv(lat).is_err());
         let empty = "tower_id,lat_deg,lon_deg,ground_h_m\n";
@@ -489,7 +520,10 @@ mod tests {
         let a = TowerLedger::parse(gj).unwrap();
         let b = TowerLedger::parse(CSV).unwrap();
         assert_eq!(a, b);
-        assert!(TowerLedger::from_geojson("{\"features\":[{\"geometry\":{\"type\":\"Line\"}}]}").is_err());
+        assert!(
+            TowerLedger::from_geojson("{\"features\":[{\"geometry\":{\"type\":\"Line\"}}]}")
+                .is_err()
+        );
         assert!(TowerLedger::from_geojson("not json").is_err());
     }
 }

@@ -308,7 +308,6 @@ pub enum SolveError {
 pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolution, SolveError> {
     let start = Instant::now();
     validate(input)?;
-    let camera = input.camera;
     // Keyframes by capture time, usable detections only.
     let mut order: Vec<usize> = (0..input.keyframes.len()).collect();
     order.sort_by_key(|&k| (input.keyframes[k].capture_time_us, input.keyframes[k].seq));
@@ -342,6 +341,55 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             keyframes: input.keyframes.len(),
         });
     }
+    let round = |frames: &[FrameDetections], boresight| {
+        solve_round(
+            input,
+            cfg,
+            frames,
+            &order,
+            &det_index,
+            n_detections,
+            boresight,
+            start,
+        )
+    };
+    let first = round(&frames, UnitQuaternion::identity())?;
+    if !cfg.refine_boresight {
+        return Ok(first);
+    }
+    // Second round: associate again with the boresight-corrected poses, so tracks seen from passes flown in
+    // opposite directions (where an attitude bias shifts the rays apart) are joined.
+    let b = first.boresight_correction;
+    let corrected: Vec<FrameDetections> = frames
+        .iter()
+        .map(|f| FrameDetections {
+            pose: Pose {
+                world_from_camera: f.pose.world_from_camera * b,
+                centre_m: f.pose.centre_m,
+            },
+            detections: f.detections.clone(),
+        })
+        .collect();
+    match round(&corrected, b) {
+        Ok(second) if second.stats.n_associated >= first.stats.n_associated => Ok(second),
+        _ => Ok(first),
+    }
+}
+
+/// One association → triangulation → adjustment round on `frames` (poses possibly corrected), starting the
+/// adjustment from the reported poses and `init_boresight`.
+#[allow(clippy::too_many_arguments)]
+fn solve_round(
+    input: &SurveyInput,
+    cfg: &SolveConfig,
+    frames: &[FrameDetections],
+    order: &[usize],
+    det_index: &[Vec<usize>],
+    n_detections: usize,
+    init_boresight: UnitQuaternion<f64>,
+    start: Instant,
+) -> Result<SurveySolution, SolveError> {
+    let camera = input.camera;
     let assoc_cfg = AssociationConfig {
         gate_m: cfg.association_gate_m,
         cluster_radius_m: cfg.association_gate_m.max(0.2) * 0.75,
@@ -383,7 +431,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             })
             .collect();
         match triangulate_robust(&camera, &views, &loose, cfg.min_views) {
-            Ok((tri, kept)) => tracks.push((t.span, kept.iter().map(|&i| t.members[i]).collect(), tri.position_m)),
+            Ok((tri, kept)) => tracks.push((
+                t.span,
+                kept.iter().map(|&i| t.members[i]).collect(),
+                tri.position_m,
+            )),
             Err(_) => rejected += 1,
         }
     }
@@ -393,7 +445,10 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         });
     }
     // Bundle adjustment over the keyframes that see a track.
-    let mut used_frames: Vec<usize> = tracks.iter().flat_map(|t| t.1.iter().map(|m| m.0)).collect();
+    let mut used_frames: Vec<usize> = tracks
+        .iter()
+        .flat_map(|t| t.1.iter().map(|m| m.0))
+        .collect();
     used_frames.sort_unstable();
     used_frames.dedup();
     // Cameras ordered along the line keep the reduced camera system banded even when passes fly back and forth.
@@ -402,8 +457,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         let cb = input.ledger.chainage_m(&frames[b].pose.centre_m);
         ca.total_cmp(&cb).then(a.cmp(&b))
     });
-    let cam_of_frame: std::collections::HashMap<usize, usize> =
-        used_frames.iter().enumerate().map(|(c, &f)| (f, c)).collect();
+    let cam_of_frame: std::collections::HashMap<usize, usize> = used_frames
+        .iter()
+        .enumerate()
+        .map(|(c, &f)| (f, c))
+        .collect();
     let mut observations = Vec::new();
     let mut obs_member = Vec::new();
     for (p, (_, members, _)) in tracks.iter().enumerate() {
@@ -446,7 +504,10 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
                 centre_m: p.centre_m,
             })
             .collect(),
-        global: SurveyGlobal::from_camera(&camera),
+        global: SurveyGlobal {
+            boresight: init_boresight,
+            ..SurveyGlobal::from_camera(&camera)
+        },
         points: tracks.iter().map(|t| t.2).collect(),
     };
     let loss = match cfg.loss {
@@ -466,7 +527,12 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         .iter()
         .map(|o| {
             model
-                .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+                .residual(
+                    o,
+                    &state.cameras[o.camera],
+                    &state.global,
+                    &state.points[o.point],
+                )
                 .is_some_and(|r| r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px)
         })
         .collect();
@@ -505,7 +571,12 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
     let mut total_sq = 0.0;
     for (o, &(f, d)) in kept_obs.iter().zip(&kept_member) {
         let r = model
-            .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+            .residual(
+                o,
+                &state.cameras[o.camera],
+                &state.global,
+                &state.points[o.point],
+            )
             .map(|r| r.norm_squared() * cfg.sigma_centroid_px * cfg.sigma_centroid_px)
             .unwrap_or(f64::NAN);
         sq[o.point] += r;
@@ -534,7 +605,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             phase: 0,
             phase_name: None,
             position_m,
-            covariance_m2: covariances.get(p).copied().flatten().unwrap_or(Matrix3::from_diagonal_element(f64::NAN)),
+            covariance_m2: covariances
+                .get(p)
+                .copied()
+                .flatten()
+                .unwrap_or(Matrix3::from_diagonal_element(f64::NAN)),
             along_span_m: coord.along_m,
             across_span_m: coord.across_m,
             n_views,
@@ -565,7 +640,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         initial_cost: first.initial_cost,
         final_cost: second.final_cost,
         reprojection_rms_px: (total_sq / n_obs as f64).sqrt(),
-        variance_factor: if redundancy > 0.0 { 2.0 * second.final_cost / redundancy } else { f64::NAN },
+        variance_factor: if redundancy > 0.0 {
+            2.0 * second.final_cost / redundancy
+        } else {
+            f64::NAN
+        },
         wall_time_s: start.elapsed().as_secs_f64(),
     };
     Ok(SurveySolution {
@@ -580,7 +659,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
 /// Split each span's spacers into phases by their across-span offset (a gap wider than `gap_m` starts a new
 /// phase), number them left to right, name them from the ledger when the counts agree, and sort.
 fn assign_phases(spacers: &mut [SpacerEstimate], ledger: &LedgerEnu, gap_m: f64) {
-    spacers.sort_by(|a, b| a.span.cmp(&b.span).then(a.across_span_m.total_cmp(&b.across_span_m)));
+    spacers.sort_by(|a, b| {
+        a.span
+            .cmp(&b.span)
+            .then(a.across_span_m.total_cmp(&b.across_span_m))
+    });
     let mut i = 0;
     while i < spacers.len() {
         let span = spacers[i].span;
@@ -635,10 +718,18 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
         if !kf.world_from_camera.coords.iter().all(|v| v.is_finite()) {
             return Err(bad("world_from_camera"));
         }
-        if !kf.sigma_position_m.iter().all(|v| v.is_finite() && *v > 0.0) {
+        if !kf
+            .sigma_position_m
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+        {
             return Err(bad("sigma_position_m"));
         }
-        if !kf.sigma_attitude_rad.iter().all(|v| v.is_finite() && *v > 0.0) {
+        if !kf
+            .sigma_attitude_rad
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+        {
             return Err(bad("sigma_attitude_rad"));
         }
     }

@@ -9,7 +9,9 @@ use std::path::PathBuf;
 use sagscope_companion::bal::{BalOptions, BalProblem, solve_file, solve_problem};
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/bal").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/bal")
+        .join(name)
 }
 
 #[test]
@@ -17,7 +19,14 @@ fn dubrovnik_3_7_converges() {
     let path = data("dubrovnik-3-7-pre.txt");
     let text = std::fs::read_to_string(&path).expect("BAL fixture present");
     let mut problem = BalProblem::parse(&text).unwrap();
-    assert_eq!((problem.cameras.len(), problem.points.len(), problem.observations.len()), (3, 7, 19));
+    assert_eq!(
+        (
+            problem.cameras.len(),
+            problem.points.len(),
+            problem.observations.len()
+        ),
+        (3, 7, 19)
+    );
     let report = solve_problem(&mut problem, &BalOptions::default()).unwrap();
     println!("{report}");
     assert!(report.final_cost < report.initial_cost * 0.5, "{report}");

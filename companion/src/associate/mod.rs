@@ -7,11 +7,14 @@
 //!    within the span) vote with their closest-approach midpoint. Ghost intersections of rays of different
 //!    spacers scatter; a real spacer collects a vote from almost every pair of frames that saw it.
 //! 3. Votes are clustered on a spatial hash; dense clusters become track seeds (a predicted position from a first
-//!    triangulation), strongest first, suppressing seeds closer than twice the cluster radius to a stronger one.
-//! 4. Every seed is projected into every keyframe; detection–seed pairs within `assign_gate_px` are assigned
-//!    greedily by increasing pixel error, at most one detection per (seed, keyframe) and one seed per detection,
-//!    so several phases/bundles in view and false detections (which gather no votes) are handled.
-//! 5. Tracks are ordered by span, then by position along the conductor.
+//!    triangulation), strongest first.
+//! 4. Detections join the seed whose cluster they voted into most (then, for keyframes that cast no vote, the
+//!    nearest detection within `assign_gate_px` of the projected seed), at most one detection per
+//!    (seed, keyframe) and one seed per detection, so several phases/bundles in view and false detections
+//!    (which gather no votes) are handled.
+//! 5. Nearby seeds with no keyframe in common (one spacer seen from passes flown in opposite directions, whose
+//!    votes an attitude bias pulls apart) are merged.
+//! 6. Tracks are ordered by span, then by position along the conductor.
 
 use std::collections::HashMap;
 
@@ -53,6 +56,8 @@ pub struct AssociationConfig {
     pub min_votes: usize,
     /// Keyframes a track needs.
     pub min_views: usize,
+    /// Seeds closer than this with no keyframe in common are one spacer seen from different passes, metres.
+    pub merge_radius_m: f64,
 }
 
 impl Default for AssociationConfig {
@@ -68,6 +73,7 @@ impl Default for AssociationConfig {
             assign_gate_px: 20.0,
             min_votes: 4,
             min_views: 3,
+            merge_radius_m: 3.0,
         }
     }
 }
@@ -121,8 +127,7 @@ pub enum AssociateError {
 }
 
 struct Ray {
-    frame: usize,
-    det: usize,
+    key: (usize, usize),
     origin: Vector3<f64>,
     dir: Vector3<f64>,
 }
@@ -145,7 +150,11 @@ fn closest_approach(a: &Ray, b: &Ray) -> Option<(Vector3<f64>, f64, f64, f64)> {
 
 fn cell(p: &Vector3<f64>, size: f64) -> (i64, i64, i64) {
     // Saturating float→int casts keep far points harmless.
-    ((p.x / size).floor() as i64, (p.y / size).floor() as i64, (p.z / size).floor() as i64)
+    (
+        (p.x / size).floor() as i64,
+        (p.y / size).floor() as i64,
+        (p.z / size).floor() as i64,
+    )
 }
 
 /// Group detections into spacer tracks.
@@ -181,8 +190,7 @@ pub fn associate(
             .filter_map(|(di, px)| {
                 let dir = f.pose.ray_world(camera, *px)?;
                 Some(Ray {
-                    frame: fi,
-                    det: di,
+                    key: (fi, di),
                     origin: f.pose.centre_m,
                     dir,
                 })
@@ -193,6 +201,7 @@ pub fn associate(
     // 2. Pairwise votes.
     let min_angle = cfg.min_ray_angle_deg.to_radians();
     let mut votes: Vec<Vector3<f64>> = Vec::new();
+    let mut voters: Vec<[(usize, usize); 2]> = Vec::new();
     for fi in 0..rays.len() {
         for fj in fi + 1..rays.len().min(fi + 1 + cfg.window) {
             for a in &rays[fi] {
@@ -200,14 +209,20 @@ pub fn associate(
                     if ray_angle_rad(&a.dir, &b.dir) < min_angle {
                         continue;
                     }
-                    let Some((m, dist, s, t)) = closest_approach(a, b) else { continue };
+                    let Some((m, dist, s, t)) = closest_approach(a, b) else {
+                        continue;
+                    };
                     if dist > cfg.gate_m || s < cfg.min_depth_m || t < cfg.min_depth_m {
                         continue;
                     }
-                    if ledger.assign_span(&m, cfg.span_margin_m, cfg.max_plane_offset_m).is_none() {
+                    if ledger
+                        .assign_span(&m, cfg.span_margin_m, cfg.max_plane_offset_m)
+                        .is_none()
+                    {
                         continue;
                     }
                     votes.push(m);
+                    voters.push([a.key, b.key]);
                 }
             }
         }
@@ -225,7 +240,11 @@ pub fn associate(
             for dy in -1..=1 {
                 for dz in -1..=1 {
                     if let Some(list) = grid.get(&(cx + dx, cy + dy, cz + dz)) {
-                        out.extend(list.iter().copied().filter(|&k| !consumed[k] && (votes[k] - p).norm() <= r));
+                        out.extend(
+                            list.iter()
+                                .copied()
+                                .filter(|&k| !consumed[k] && (votes[k] - p).norm() <= r),
+                        );
                     }
                 }
             }
@@ -241,6 +260,7 @@ pub fn associate(
     order.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
     let mut consumed = vec![false; votes.len()];
     let mut seeds: Vec<(Vector3<f64>, usize)> = Vec::new();
+    let mut seed_votes: Vec<Vec<usize>> = Vec::new();
     for &(count, i) in &order {
         if count < cfg.min_votes {
             break;
@@ -263,32 +283,50 @@ pub fn associate(
         if members.len() < cfg.min_votes {
             continue;
         }
-        if seeds.iter().any(|(s, _)| (s - centre).norm() < 2.0 * r) {
-            continue;
-        }
         seeds.push((centre, members.len()));
+        seed_votes.push(members);
     }
-    // 4. Assign detections to seeds by increasing pixel error.
-    let mut candidates: Vec<(f64, usize, usize, usize)> = Vec::new();
+    // 4. Assign detections to seeds: first by the votes they cast into the seed's cluster (robust to attitude
+    //    biases, which shift a pass's votes coherently), then, for keyframes that cast no vote, the nearest
+    //    detection within `assign_gate_px` of the projected seed. A detection goes to the seed it supports most,
+    //    one detection per (seed, keyframe).
+    let mut candidates: Vec<(usize, f64, usize, usize, usize)> = Vec::new();
+    for (si, vs) in seed_votes.iter().enumerate() {
+        let mut tally: HashMap<(usize, usize), usize> = HashMap::new();
+        for &v in vs {
+            for key in voters[v] {
+                *tally.entry(key).or_default() += 1;
+            }
+        }
+        for ((fi, di), n) in tally {
+            candidates.push((n, 0.0, si, fi, di));
+        }
+    }
     for (si, (seed, _)) in seeds.iter().enumerate() {
         for (fi, f) in frames.iter().enumerate() {
-            let Some((px, _)) = project_with_jacobian(camera, &f.pose, seed) else { continue };
+            let Some((px, _)) = project_with_jacobian(camera, &f.pose, seed) else {
+                continue;
+            };
             if f.pose.to_camera(seed).z < cfg.min_depth_m {
                 continue;
             }
             for (di, det) in f.detections.iter().enumerate() {
                 let e = (det - px).norm();
                 if e <= cfg.assign_gate_px {
-                    candidates.push((e, si, fi, di));
+                    candidates.push((0, e, si, fi, di));
                 }
             }
         }
     }
-    candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2, a.3).cmp(&(b.1, b.2, b.3))));
+    candidates.sort_unstable_by(|a, b| {
+        b.0.cmp(&a.0)
+            .then(a.1.total_cmp(&b.1))
+            .then((a.2, a.3, a.4).cmp(&(b.2, b.3, b.4)))
+    });
     let mut seed_frame_taken: HashMap<(usize, usize), ()> = HashMap::new();
     let mut det_taken: HashMap<(usize, usize), ()> = HashMap::new();
     let mut members: Vec<Vec<(usize, usize)>> = vec![Vec::new(); seeds.len()];
-    for &(_, si, fi, di) in &candidates {
+    for &(_, _, si, fi, di) in &candidates {
         if seed_frame_taken.contains_key(&(si, fi)) || det_taken.contains_key(&(fi, di)) {
             continue;
         }
@@ -296,14 +334,41 @@ pub fn associate(
         det_taken.insert((fi, di), ());
         members[si].push((fi, di));
     }
-    // 5. Keep, locate on the ledger, order.
+    // 5. Merge seeds of one spacer: passes flown in different directions see an attitude bias shift their
+    //    votes apart, so nearby seeds with no keyframe in common are joined; of two nearby seeds that share
+    //    keyframes, the weaker is dropped.
+    let mut merged: Vec<(Vector3<f64>, usize, Vec<(usize, usize)>)> = Vec::new();
+    for ((seed, n_votes), m) in seeds.iter().zip(members) {
+        if m.is_empty() {
+            continue;
+        }
+        match merged
+            .iter_mut()
+            .find(|t| (t.0 - seed).norm() < cfg.merge_radius_m)
+        {
+            Some(t) => {
+                let shares = m.iter().any(|(f, _)| t.2.iter().any(|(g, _)| g == f));
+                if !shares {
+                    let w = (t.1 + n_votes) as f64;
+                    t.0 = (t.0 * t.1 as f64 + seed * *n_votes as f64) / w;
+                    t.1 += n_votes;
+                    t.2.extend(m);
+                }
+            }
+            None => merged.push((*seed, *n_votes, m)),
+        }
+    }
+    // 6. Keep, locate on the ledger, order.
     let mut tracks = Vec::new();
-    for ((seed, n_votes), mut m) in seeds.iter().zip(members) {
+    for (seed, n_votes, mut m) in merged {
+        let seed = &seed;
+        let n_votes = &n_votes;
         if m.len() < cfg.min_views.max(2) {
             continue;
         }
         m.sort_unstable();
-        let Some(coord) = ledger.assign_span(seed, cfg.span_margin_m, cfg.max_plane_offset_m) else {
+        let Some(coord) = ledger.assign_span(seed, cfg.span_margin_m, cfg.max_plane_offset_m)
+        else {
             continue;
         };
         tracks.push(Track {

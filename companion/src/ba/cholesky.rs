@@ -27,7 +27,9 @@ pub struct NotPositiveDefinite {
 impl ProfileMatrix {
     /// An `n × n` zero matrix whose row `i` starts at column `first[i]` (clamped to `i`).
     pub fn new(n: usize, first: &[usize]) -> Self {
-        let first: Vec<usize> = (0..n).map(|i| first.get(i).copied().unwrap_or(0).min(i)).collect();
+        let first: Vec<usize> = (0..n)
+            .map(|i| first.get(i).copied().unwrap_or(0).min(i))
+            .collect();
         let mut row_ptr = Vec::with_capacity(n + 1);
         let mut len = 0usize;
         for (i, &f) in first.iter().enumerate() {
@@ -159,11 +161,17 @@ mod tests {
             for j in 0..n {
                 let band = i.abs_diff(j) <= 2 || i == n - 1 || j == n - 1;
                 if band {
-                    dense[(i, j)] = if i == j { 10.0 } else { 1.0 / (1.0 + (i + j) as f64) };
+                    dense[(i, j)] = if i == j {
+                        10.0
+                    } else {
+                        1.0 / (1.0 + (i + j) as f64)
+                    };
                 }
             }
         }
-        let first: Vec<usize> = (0..n).map(|i| if i == n - 1 { 0 } else { i.saturating_sub(2) }).collect();
+        let first: Vec<usize> = (0..n)
+            .map(|i| if i == n - 1 { 0 } else { i.saturating_sub(2) })
+            .collect();
         let mut m = ProfileMatrix::new(n, &first);
         for i in 0..n {
             for j in first[i]..=i {
@@ -174,7 +182,11 @@ mod tests {
         let b: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
         let mut x = b.clone();
         m.solve_in_place(&mut x);
-        let expect = dense.clone().cholesky().unwrap().solve(&nalgebra::DVector::from_vec(b));
+        let expect = dense
+            .clone()
+            .cholesky()
+            .unwrap()
+            .solve(&nalgebra::DVector::from_vec(b));
         for i in 0..n {
             assert!((x[i] - expect[i]).abs() < 1e-12);
         }

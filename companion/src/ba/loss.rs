@@ -55,11 +55,19 @@ mod tests {
 
     #[test]
     fn weight_is_derivative_of_rho() {
-        for loss in [RobustLoss::Squared, RobustLoss::Huber(2.0), RobustLoss::Cauchy(1.5)] {
+        for loss in [
+            RobustLoss::Squared,
+            RobustLoss::Huber(2.0),
+            RobustLoss::Cauchy(1.5),
+        ] {
             for s in [0.01, 0.5, 3.0, 4.5, 17.0, 400.0] {
                 let h = 1e-6 * s;
                 let fd = (loss.rho(s + h) - loss.rho(s - h)) / (2.0 * h);
-                assert!((fd - loss.weight(s)).abs() < 1e-6, "{loss:?} s={s}: {fd} vs {}", loss.weight(s));
+                assert!(
+                    (fd - loss.weight(s)).abs() < 1e-6,
+                    "{loss:?} s={s}: {fd} vs {}",
+                    loss.weight(s)
+                );
             }
         }
         assert!(RobustLoss::Huber(1.0).rho(100.0) < 100.0);

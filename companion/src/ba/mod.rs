@@ -16,7 +16,6 @@ pub mod snavely;
 pub mod solver;
 pub mod survey;
 
-
 pub use loss::RobustLoss;
 pub use model::{BundleModel, Linearization, Observation};
 pub use solver::{BundleState, SolverOptions, SolverSummary, TerminationReason, solve};

@@ -48,7 +48,10 @@ pub struct SnavelyModel;
 /// Smallest |P.z| for which a prediction is defined.
 const MIN_ABS_DEPTH: f64 = 1e-12;
 
-fn predict(cam: &SnavelyCamera, x: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>, Vector2<f64>)> {
+fn predict(
+    cam: &SnavelyCamera,
+    x: &Vector3<f64>,
+) -> Option<(Vector3<f64>, Vector3<f64>, Vector2<f64>)> {
     let rx = cam.rotation * x;
     let pc = rx + cam.translation;
     if !(pc.z.abs() > MIN_ABS_DEPTH) {
@@ -66,7 +69,13 @@ impl BundleModel<9, 0> for SnavelyModel {
     type Camera = SnavelyCamera;
     type Global = ();
 
-    fn residual(&self, obs: &Observation, cam: &SnavelyCamera, _: &(), x: &Vector3<f64>) -> Option<Vector2<f64>> {
+    fn residual(
+        &self,
+        obs: &Observation,
+        cam: &SnavelyCamera,
+        _: &(),
+        x: &Vector3<f64>,
+    ) -> Option<Vector2<f64>> {
         let (_, _, p) = predict(cam, x)?;
         let r2 = p.norm_squared();
         let d = 1.0 + r2 * (cam.k1 + cam.k2 * r2);
@@ -94,13 +103,19 @@ impl BundleModel<9, 0> for SnavelyModel {
         let du_dpc = du_dp * dp_dpc;
         let mut d_camera = SMatrix::<f64, 2, 9>::zeros();
         // ∂P/∂δθ = −[R X]×, ∂P/∂t = I
-        d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&(du_dpc * -skew(&rx)));
+        d_camera
+            .fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(du_dpc * -skew(&rx)));
         d_camera.fixed_view_mut::<2, 3>(0, 3).copy_from(&du_dpc);
         d_camera.set_column(6, &(d * p));
         d_camera.set_column(7, &(cam.f * r2 * p));
         d_camera.set_column(8, &(cam.f * r2 * r2 * p));
         let d_point = du_dpc * cam.rotation.matrix();
-        let ok = residual.iter().chain(d_camera.iter()).chain(d_point.iter()).all(|v| v.is_finite());
+        let ok = residual
+            .iter()
+            .chain(d_camera.iter())
+            .chain(d_point.iter())
+            .all(|v| v.is_finite());
         ok.then_some(Linearization {
             residual,
             d_camera,
@@ -147,14 +162,21 @@ mod tests {
             let rm = m.residual(&obs, &m.camera_plus(&cam, &d), &(), &x).unwrap();
             let fd = (rp - rm) / (2.0 * h);
             let an = l.d_camera.column(a);
-            assert!((fd - an).norm() < 1e-5 * (1.0 + an.norm()), "camera {a}: {fd:?} vs {an:?}");
+            assert!(
+                (fd - an).norm() < 1e-5 * (1.0 + an.norm()),
+                "camera {a}: {fd:?} vs {an:?}"
+            );
         }
         for a in 0..3 {
             let mut e = Vector3::zeros();
             e[a] = h;
-            let fd = (m.residual(&obs, &cam, &(), &(x + e)).unwrap() - m.residual(&obs, &cam, &(), &(x - e)).unwrap())
+            let fd = (m.residual(&obs, &cam, &(), &(x + e)).unwrap()
+                - m.residual(&obs, &cam, &(), &(x - e)).unwrap())
                 / (2.0 * h);
-            assert!((fd - l.d_point.column(a)).norm() < 1e-5 * (1.0 + fd.norm()), "point {a}");
+            assert!(
+                (fd - l.d_point.column(a)).norm() < 1e-5 * (1.0 + fd.norm()),
+                "point {a}"
+            );
         }
     }
 

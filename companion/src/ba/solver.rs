@@ -22,10 +22,10 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
+use super::BaError;
 use super::cholesky::ProfileMatrix;
 use super::loss::RobustLoss;
 use super::model::{BundleModel, Linearization, Observation};
-use super::BaError;
 
 /// Cameras, shared block and points being adjusted.
 #[derive(Debug, Clone, PartialEq)]
@@ -124,8 +124,6 @@ struct Structure {
     by_point: Vec<usize>,
     /// `by_point[point_start[i]..point_start[i + 1]]` are point i's observations.
     point_start: Vec<usize>,
-    /// Observation usable (prediction defined at the start).
-    active: Vec<bool>,
     /// First column of every row of the reduced camera system.
     first: Vec<usize>,
 }
@@ -134,7 +132,7 @@ fn build_structure<const C: usize, const G: usize>(
     n_cameras: usize,
     n_points: usize,
     observations: &[Observation],
-    active: Vec<bool>,
+    active: &[bool],
 ) -> Structure {
     let mut by_point: Vec<usize> = (0..observations.len()).filter(|&k| active[k]).collect();
     by_point.sort_by_key(|&k| (observations[k].point, observations[k].camera));
@@ -166,7 +164,6 @@ fn build_structure<const C: usize, const G: usize>(
     Structure {
         by_point,
         point_start,
-        active,
         first,
     }
 }
@@ -223,7 +220,9 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
         let mut total = 0.0;
         for &k in &self.st.by_point {
             let o = &self.obs[k];
-            let r = self.model.residual(o, &s.cameras[o.camera], &s.global, &s.points[o.point])?;
+            let r = self
+                .model
+                .residual(o, &s.cameras[o.camera], &s.global, &s.points[o.point])?;
             total += 0.5 * self.opts.loss.rho(r.norm_squared());
         }
         for (c, cam) in s.cameras.iter().enumerate() {
@@ -253,7 +252,10 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
         let gofs = self.n_cameras * C;
         for &k in &self.st.by_point {
             let o = &self.obs[k];
-            let Some(mut l) = self.model.linearize(o, &s.cameras[o.camera], &s.global, &s.points[o.point]) else {
+            let Some(mut l) =
+                self.model
+                    .linearize(o, &s.cameras[o.camera], &s.global, &s.points[o.point])
+            else {
                 continue;
             };
             let sw = self.opts.loss.weight(l.residual.norm_squared()).sqrt();
@@ -434,7 +436,12 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
     }
 
     /// Point steps from the camera step.
-    fn back_substitute(&self, lz: &Linearized<C, G>, v_inv: &[Option<Matrix3<f64>>], dc: &[f64]) -> Vec<Vector3<f64>> {
+    fn back_substitute(
+        &self,
+        lz: &Linearized<C, G>,
+        v_inv: &[Option<Matrix3<f64>>],
+        dc: &[f64],
+    ) -> Vec<Vector3<f64>> {
         let gofs = self.n_cameras * C;
         let dg = SVector::<f64, G>::from_fn(|a, _| dc[gofs + a]);
         let mut dp = vec![Vector3::zeros(); self.n_points];
@@ -473,7 +480,13 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
                 }
             })
             .collect();
-        let dg = SVector::<f64, G>::from_fn(|a, _| if self.free_global[a] { dc[gofs + a] } else { 0.0 });
+        let dg = SVector::<f64, G>::from_fn(|a, _| {
+            if self.free_global[a] {
+                dc[gofs + a]
+            } else {
+                0.0
+            }
+        });
         let global = if G > 0 {
             self.model.global_plus(&s.global, &dg)
         } else {
@@ -526,7 +539,11 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
             let mut cov = vinv;
             for a in 0..3 {
                 for b in 0..3 {
-                    cov[(a, b)] += b_mat[a].iter().zip(&cols[b]).map(|(x, y)| x * y).sum::<f64>();
+                    cov[(a, b)] += b_mat[a]
+                        .iter()
+                        .zip(&cols[b])
+                        .map(|(x, y)| x * y)
+                        .sum::<f64>();
                 }
             }
             *o = Some(cov);
@@ -563,19 +580,31 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             });
         }
     }
-    if let Some(index) = state.points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(BaError::NonFinite { what: "point", index });
+    if let Some(index) = state
+        .points
+        .iter()
+        .position(|p| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(BaError::NonFinite {
+            what: "point",
+            index,
+        });
     }
     let active: Vec<bool> = observations
         .iter()
         .map(|o| {
             model
-                .residual(o, &state.cameras[o.camera], &state.global, &state.points[o.point])
+                .residual(
+                    o,
+                    &state.cameras[o.camera],
+                    &state.global,
+                    &state.points[o.point],
+                )
                 .is_some_and(|r| r.iter().all(|v| v.is_finite()))
         })
         .collect();
     let excluded_observations = active.iter().filter(|a| !**a).count();
-    let st = build_structure::<C, G>(n_cameras, n_points, observations, active);
+    let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
     let solver = Solver {
         model,
         obs: observations,
@@ -630,7 +659,11 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             for (a, &d) in dc.iter().enumerate() {
                 let damp = if a < n_cameras * C {
                     let c = a / C;
-                    if model.camera_fixed(c) { 0.0 } else { solver.clamp(lz.diag_c[a]) }
+                    if model.camera_fixed(c) {
+                        0.0
+                    } else {
+                        solver.clamp(lz.diag_c[a])
+                    }
                 } else if solver.free_global[a - n_cameras * C] {
                     solver.clamp(lz.diag_c[a])
                 } else {
@@ -640,13 +673,20 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             }
             for (i, d) in dp.iter().enumerate() {
                 for a in 0..3 {
-                    predicted += 0.5 * d[a] * (lambda * solver.clamp(lz.diag_p[i][a]) * d[a] - lz.grad_p[i][a]);
+                    predicted += 0.5
+                        * d[a]
+                        * (lambda * solver.clamp(lz.diag_p[i][a]) * d[a] - lz.grad_p[i][a]);
                 }
             }
             let step_norm = (dc.iter().map(|x| x * x).sum::<f64>()
                 + dp.iter().map(|d| d.norm_squared()).sum::<f64>())
             .sqrt();
-            let x_norm = state.points.iter().map(|p| p.norm_squared()).sum::<f64>().sqrt();
+            let x_norm = state
+                .points
+                .iter()
+                .map(|p| p.norm_squared())
+                .sum::<f64>()
+                .sqrt();
             if step_norm <= opts.parameter_tolerance * (x_norm + opts.parameter_tolerance) {
                 history.push(cost);
                 break TerminationReason::ParameterTolerance;

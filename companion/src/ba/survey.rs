@@ -100,7 +100,9 @@ fn exp(v: Vector3<f64>) -> UnitQuaternion<f64> {
 impl SurveyModel {
     /// Camera-frame point (true camera axes), the prediction, and intermediate values for the Jacobian.
     fn predict(&self, cam: &SurveyCamera, g: &SurveyGlobal, x: &Vector3<f64>) -> Option<Predicted> {
-        let q = cam.world_from_camera.inverse_transform_vector(&(x - cam.centre_m));
+        let q = cam
+            .world_from_camera
+            .inverse_transform_vector(&(x - cam.centre_m));
         let p = g.boresight.inverse_transform_vector(&q);
         if !(p.z > self.min_depth()) || !p.iter().all(|v| v.is_finite()) {
             return None;
@@ -109,7 +111,10 @@ impl SurveyModel {
         let d = g.f_px * n;
         let base = g.camera(&self.camera);
         let pixel = Vector2::new(g.x0_px, g.y0_px) + d + base.delta(d);
-        pixel.iter().all(|v| v.is_finite()).then_some(Predicted { q, p, n, d, pixel })
+        pixel
+            .iter()
+            .all(|v| v.is_finite())
+            .then_some(Predicted { q, p, n, d, pixel })
     }
 
     fn min_depth(&self) -> f64 {
@@ -153,17 +158,28 @@ impl BundleModel<6, 6> for SurveyModel {
         let jd: Matrix2<f64> = base.distort_jacobian(pr.d);
         let p = pr.p;
         let iz = 1.0 / p.z;
-        let dd_dp = SMatrix::<f64, 2, 3>::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz) * g.f_px;
+        let dd_dp =
+            SMatrix::<f64, 2, 3>::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz) * g.f_px;
         let dpix_dp = jd * dd_dp * w;
         let bt = g.boresight.inverse().to_rotation_matrix().into_inner();
-        let rt = cam.world_from_camera.inverse().to_rotation_matrix().into_inner();
+        let rt = cam
+            .world_from_camera
+            .inverse()
+            .to_rotation_matrix()
+            .into_inner();
         let dpix_dq = dpix_dp * bt;
         let mut d_camera = SMatrix::<f64, 2, 6>::zeros();
-        d_camera.fixed_view_mut::<2, 3>(0, 0).copy_from(&(dpix_dq * skew(&pr.q)));
-        d_camera.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-dpix_dq * rt));
+        d_camera
+            .fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(dpix_dq * skew(&pr.q)));
+        d_camera
+            .fixed_view_mut::<2, 3>(0, 3)
+            .copy_from(&(-dpix_dq * rt));
         let d_point = dpix_dq * rt;
         let mut d_global = SMatrix::<f64, 2, 6>::zeros();
-        d_global.fixed_view_mut::<2, 3>(0, 0).copy_from(&(dpix_dp * skew(&p)));
+        d_global
+            .fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(dpix_dp * skew(&p)));
         d_global.set_column(3, &(jd * pr.n * w));
         d_global[(0, 4)] = w;
         d_global[(1, 5)] = w;
@@ -243,7 +259,13 @@ impl BundleModel<6, 6> for SurveyModel {
 mod tests {
     use super::*;
 
-    fn setup() -> (SurveyModel, SurveyCamera, SurveyGlobal, Vector3<f64>, Observation) {
+    fn setup() -> (
+        SurveyModel,
+        SurveyCamera,
+        SurveyGlobal,
+        Vector3<f64>,
+        Observation,
+    ) {
         let camera = CameraModel::phantom4rtk();
         let cam = SurveyCamera {
             world_from_camera: UnitQuaternion::from_euler_angles(2.9, 0.2, 1.1),
@@ -252,7 +274,8 @@ mod tests {
         let mut g = SurveyGlobal::from_camera(&camera);
         g.boresight = UnitQuaternion::from_euler_angles(0.01, -0.02, 0.005);
         // A point 40 m in front of the camera, off-axis so the distortion matters.
-        let x = cam.centre_m + cam.world_from_camera * (g.boresight * Vector3::new(9.0, -6.0, 40.0));
+        let x =
+            cam.centre_m + cam.world_from_camera * (g.boresight * Vector3::new(9.0, -6.0, 40.0));
         let model = SurveyModel {
             camera,
             sigma_px: 0.7,
@@ -289,16 +312,26 @@ mod tests {
             let rm = m.residual(&obs, &m.camera_plus(&cam, &d), &g, &x).unwrap();
             let gm = m.residual(&obs, &cam, &m.global_plus(&g, &d), &x).unwrap();
             let fd = (rp - rm) / (2.0 * h);
-            assert!((fd - l.d_camera.column(a)).norm() < 1e-4 * (1.0 + fd.norm()), "camera {a}");
+            assert!(
+                (fd - l.d_camera.column(a)).norm() < 1e-4 * (1.0 + fd.norm()),
+                "camera {a}"
+            );
             let fd = (gp - gm) / (2.0 * h);
-            assert!((fd - l.d_global.column(a)).norm() < 1e-4 * (1.0 + fd.norm()), "global {a}");
+            assert!(
+                (fd - l.d_global.column(a)).norm() < 1e-4 * (1.0 + fd.norm()),
+                "global {a}"
+            );
         }
         for a in 0..3 {
             let mut e = Vector3::zeros();
             e[a] = h;
-            let fd = (m.residual(&obs, &cam, &g, &(x + e)).unwrap() - m.residual(&obs, &cam, &g, &(x - e)).unwrap())
+            let fd = (m.residual(&obs, &cam, &g, &(x + e)).unwrap()
+                - m.residual(&obs, &cam, &g, &(x - e)).unwrap())
                 / (2.0 * h);
-            assert!((fd - l.d_point.column(a)).norm() < 1e-4 * (1.0 + fd.norm()), "point {a}");
+            assert!(
+                (fd - l.d_point.column(a)).norm() < 1e-4 * (1.0 + fd.norm()),
+                "point {a}"
+            );
         }
     }
 
@@ -310,12 +343,21 @@ mod tests {
         for a in 0..6 {
             let mut d = SVector::<f64, 6>::zeros();
             d[a] = h;
-            let rp = m.camera_prior(0, &m.camera_plus(&cam, &d)).unwrap().residual;
+            let rp = m
+                .camera_prior(0, &m.camera_plus(&cam, &d))
+                .unwrap()
+                .residual;
             d[a] = -h;
-            let rm = m.camera_prior(0, &m.camera_plus(&cam, &d)).unwrap().residual;
+            let rm = m
+                .camera_prior(0, &m.camera_plus(&cam, &d))
+                .unwrap()
+                .residual;
             let fd = (rp - rm) / (2.0 * h);
             // J_r⁻¹ is first order in φ: allow the second-order remainder.
-            assert!((fd - p.jacobian.column(a)).norm() < 2e-2 * (1.0 + fd.norm()), "prior {a}");
+            assert!(
+                (fd - p.jacobian.column(a)).norm() < 2e-2 * (1.0 + fd.norm()),
+                "prior {a}"
+            );
         }
     }
 
@@ -324,6 +366,9 @@ mod tests {
         let (m, cam, g, _, obs) = setup();
         let behind = cam.centre_m - cam.world_from_camera * Vector3::new(0.0, 0.0, 10.0);
         assert!(m.residual(&obs, &cam, &g, &behind).is_none());
-        assert!(m.linearize(&obs, &cam, &g, &Vector3::new(f64::NAN, 0.0, 0.0)).is_none());
+        assert!(
+            m.linearize(&obs, &cam, &g, &Vector3::new(f64::NAN, 0.0, 0.0))
+                .is_none()
+        );
     }
 }

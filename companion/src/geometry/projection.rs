@@ -16,22 +16,29 @@ pub struct Pose {
 impl Pose {
     /// A world point in camera coordinates.
     pub fn to_camera(&self, p_world_m: &Vector3<f64>) -> Vector3<f64> {
-        self.world_from_camera.inverse_transform_vector(&(p_world_m - self.centre_m))
+        self.world_from_camera
+            .inverse_transform_vector(&(p_world_m - self.centre_m))
     }
 
     /// Unit world-frame ray through an observed (distorted) pixel, or `None` if undistortion fails.
-    pub fn ray_world(&self, camera: &CameraModel, observed_px: Vector2<f64>) -> Option<Vector3<f64>> {
+    pub fn ray_world(
+        &self,
+        camera: &CameraModel,
+        observed_px: Vector2<f64>,
+    ) -> Option<Vector3<f64>> {
         camera.ray(observed_px).map(|r| self.world_from_camera * r)
     }
 
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
-        self.centre_m.iter().all(|v| v.is_finite()) && self.world_from_camera.coords.iter().all(|v| v.is_finite())
+        self.centre_m.iter().all(|v| v.is_finite())
+            && self.world_from_camera.coords.iter().all(|v| v.is_finite())
     }
 }
 
 /// Observed pixel of a world point and its Jacobian with respect to the point, or `None` when the point is not
-/// in front of the camera.
+/// in front of the camera or its ideal pixel lies more than half an image beyond the image edges (where the
+/// distortion polynomial is meaningless).
 pub fn project_with_jacobian(
     camera: &CameraModel,
     pose: &Pose,
@@ -43,9 +50,19 @@ pub fn project_with_jacobian(
     }
     let iz = 1.0 / p.z;
     let d = Vector2::new(camera.f_px * p.x * iz, camera.f_px * p.y * iz);
+    // Far outside the field of view the distortion polynomial folds back into the image: not a projection.
+    if d.x.abs() > 0.75 * f64::from(camera.width_px)
+        || d.y.abs() > 0.75 * f64::from(camera.height_px)
+    {
+        return None;
+    }
     let pixel = Vector2::new(camera.x0_px, camera.y0_px) + d + camera.delta(d);
     let dd_dp = Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz) * camera.f_px;
-    let rt = pose.world_from_camera.inverse().to_rotation_matrix().into_inner();
+    let rt = pose
+        .world_from_camera
+        .inverse()
+        .to_rotation_matrix()
+        .into_inner();
     let j = camera.distort_jacobian(d) * dd_dp * rt;
     (pixel.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((pixel, j))
 }
@@ -85,6 +102,8 @@ mod tests {
         }
         let ray = pose.ray_world(&camera, px).unwrap();
         assert!(ray_angle_rad(&ray, &(x - pose.centre_m)) < 1e-9);
-        assert!(project_with_jacobian(&camera, &pose, &(pose.centre_m - (x - pose.centre_m))).is_none());
+        assert!(
+            project_with_jacobian(&camera, &pose, &(pose.centre_m - (x - pose.centre_m))).is_none()
+        );
     }
 }

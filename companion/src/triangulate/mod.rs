@@ -137,7 +137,10 @@ pub fn midpoint(
         a += p;
         b += p * v.pose.centre_m;
     }
-    let x = a.try_inverse().map(|ai| ai * b).filter(|x| x.iter().all(|v| v.is_finite()));
+    let x = a
+        .try_inverse()
+        .map(|ai| ai * b)
+        .filter(|x| x.iter().all(|v| v.is_finite()));
     match x {
         Some(x) if max_angle > 1e-9 => Ok((x, max_angle.to_degrees())),
         _ => Err(TriangulateError::ParallelRays {
@@ -171,7 +174,9 @@ pub fn triangulate(
     let mut cost = reprojection_cost(camera, views, &x).unwrap_or(f64::INFINITY);
     let mut lambda = 1e-6;
     for _ in 0..gates.max_iterations {
-        let Some((h, g)) = normal_equations(camera, views, &x) else { break };
+        let Some((h, g)) = normal_equations(camera, views, &x) else {
+            break;
+        };
         let mut accepted = false;
         for _ in 0..8 {
             let damped = h + Matrix3::from_diagonal(&h.diagonal()) * lambda;
@@ -199,11 +204,12 @@ pub fn triangulate(
     check_depth(views, &x, gates)?;
     let mut errors = Vec::with_capacity(views.len());
     for v in views {
-        let (px, _) = project_with_jacobian(camera, &v.pose, &x).ok_or(TriangulateError::BehindCamera {
-            view: errors.len(),
-            depth_m: v.pose.to_camera(&x).z,
-            min_depth_m: gates.min_depth_m,
-        })?;
+        let (px, _) =
+            project_with_jacobian(camera, &v.pose, &x).ok_or(TriangulateError::BehindCamera {
+                view: errors.len(),
+                depth_m: v.pose.to_camera(&x).z,
+                min_depth_m: gates.min_depth_m,
+            })?;
         errors.push((px - v.observed_px).norm());
     }
     let (worst, &worst_err) = errors
@@ -218,7 +224,8 @@ pub fn triangulate(
             max_px: gates.max_reprojection_px,
         });
     }
-    let (h, _) = normal_equations(camera, views, &x).ok_or(TriangulateError::NonFinite { view: 0 })?;
+    let (h, _) =
+        normal_equations(camera, views, &x).ok_or(TriangulateError::NonFinite { view: 0 })?;
     let covariance_m2 = h
         .try_inverse()
         .map(|hi| hi * gates.sigma_px * gates.sigma_px)
@@ -250,7 +257,9 @@ pub fn triangulate_robust(
         let subset: Vec<View> = keep.iter().map(|&i| views[i]).collect();
         match triangulate(camera, &subset, gates) {
             Ok(t) => return Ok((t, keep)),
-            Err(TriangulateError::ReprojectionTooLarge { view, .. }) if keep.len() > min_views.max(2) => {
+            Err(TriangulateError::ReprojectionTooLarge { view, .. })
+                if keep.len() > min_views.max(2) =>
+            {
                 keep.remove(view);
             }
             Err(e) => return Err(e),
@@ -258,7 +267,11 @@ pub fn triangulate_robust(
     }
 }
 
-fn check_depth(views: &[View], x: &Vector3<f64>, gates: &TriangulationGates) -> Result<(), TriangulateError> {
+fn check_depth(
+    views: &[View],
+    x: &Vector3<f64>,
+    gates: &TriangulationGates,
+) -> Result<(), TriangulateError> {
     for (i, v) in views.iter().enumerate() {
         let depth_m = v.pose.to_camera(x).z;
         if !(depth_m >= gates.min_depth_m) {
@@ -281,7 +294,11 @@ fn reprojection_cost(camera: &CameraModel, views: &[View], x: &Vector3<f64>) -> 
     c.is_finite().then_some(c)
 }
 
-fn normal_equations(camera: &CameraModel, views: &[View], x: &Vector3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+fn normal_equations(
+    camera: &CameraModel,
+    views: &[View],
+    x: &Vector3<f64>,
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     let mut h = Matrix3::zeros();
     let mut g = Vector3::zeros();
     for v in views {
@@ -336,13 +353,22 @@ mod tests {
         );
         // Two identical cameras: parallel rays.
         let same = [views[0], views[0]];
-        assert!(matches!(triangulate(&camera, &same, &g), Err(TriangulateError::ParallelRays { .. })));
+        assert!(matches!(
+            triangulate(&camera, &same, &g),
+            Err(TriangulateError::ParallelRays { .. })
+        ));
         // 5 cm baseline at 25 m: below the 2° gate.
         let near = views_of(&x, 2, 0.05, &camera);
-        assert!(matches!(triangulate(&camera, &near, &g), Err(TriangulateError::ParallelRays { .. })));
+        assert!(matches!(
+            triangulate(&camera, &near, &g),
+            Err(TriangulateError::ParallelRays { .. })
+        ));
         let mut nan = views.clone();
         nan[2].observed_px.x = f64::NAN;
-        assert_eq!(triangulate(&camera, &nan, &g), Err(TriangulateError::NonFinite { view: 2 }));
+        assert_eq!(
+            triangulate(&camera, &nan, &g),
+            Err(TriangulateError::NonFinite { view: 2 })
+        );
         let mut outlier = views.clone();
         outlier[1].observed_px.y += 40.0;
         assert!(matches!(

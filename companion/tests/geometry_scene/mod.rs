@@ -1,0 +1,222 @@
+//! Seeded synthetic survey scenes for the geometry tests and the bench: straight spans with parabolic
+//! conductors, spacers at even spacing per phase, nadir camera passes flown back and forth above the line,
+//! Gaussian centroid / RTK / attitude noise, a constant camera-frame attitude bias, and false detections.
+
+#![allow(dead_code)]
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+use sagscope_companion::ledger::{LedgerEnu, TowerEnu};
+use sagscope_companion::solve::{Detection, FixType, Keyframe, SurveyInput};
+use sagscope_protocol::camera::CameraModel;
+
+/// SplitMix64 with Box–Muller: small, seeded, reproducible.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct SceneParams {
+    pub spans: usize,
+    pub span_length_m: f64,
+    /// Horizontal offsets of the phases from the tower line, positive to the right (left to right order).
+    pub phase_offsets_m: Vec<f64>,
+    pub phase_names: Vec<String>,
+    pub spacers_per_span: usize,
+    pub sag_m: f64,
+    pub attach_height_m: f64,
+    pub flight_height_m: f64,
+    /// Lateral offsets (positive right of the line) of the passes; passes alternate direction.
+    pub passes_m: Vec<f64>,
+    pub keyframe_spacing_m: f64,
+    pub sigma_px: f64,
+    pub sigma_position_m: f64,
+    pub sigma_attitude_rad: f64,
+    /// Constant bias of every reported attitude, rotation vector in the camera frame, radians.
+    pub attitude_bias_rad: Vector3<f64>,
+    pub false_per_frame: f64,
+    pub seed: u64,
+}
+
+impl SceneParams {
+    /// One 380 m span, two phases 10 m apart, 7 spacers each, two passes: a test-sized scene.
+    pub fn small() -> Self {
+        Self {
+            spans: 1,
+            span_length_m: 380.0,
+            phase_offsets_m: vec![-5.0, 5.0],
+            phase_names: vec!["L".into(), "R".into()],
+            spacers_per_span: 7,
+            sag_m: 10.0,
+            attach_height_m: 30.0,
+            flight_height_m: 45.0,
+            passes_m: vec![2.0, -2.0],
+            keyframe_spacing_m: 2.5,
+            sigma_px: 0.5,
+            sigma_position_m: 0.02,
+            sigma_attitude_rad: 0.03f64.to_radians(),
+            attitude_bias_rad: Vector3::new(
+                0.5f64.to_radians(),
+                -0.4f64.to_radians(),
+                0.3f64.to_radians(),
+            ),
+            false_per_frame: 0.3,
+            seed: 7,
+        }
+    }
+
+    /// The paper-like scenario: about 400 keyframes and 70 spacers (five 380 m spans, two phases, 7 spacers).
+    pub fn paper() -> Self {
+        Self {
+            spans: 5,
+            span_length_m: 380.0,
+            keyframe_spacing_m: 4.75,
+            ..Self::small()
+        }
+    }
+}
+
+/// A generated scene.
+pub struct Scene {
+    pub input: SurveyInput,
+    /// (span from 1, phase index, true position).
+    pub truth: Vec<(usize, usize, Vector3<f64>)>,
+    /// The true `world_from_camera` of every keyframe, by seq.
+    pub true_attitudes: Vec<UnitQuaternion<f64>>,
+}
+
+fn nadir(heading_east: bool) -> UnitQuaternion<f64> {
+    // Optical axes: z down; x to the right of travel; y backwards (image down = behind).
+    let (x, y) = if heading_east {
+        (Vector3::new(0.0, -1.0, 0.0), Vector3::new(-1.0, 0.0, 0.0))
+    } else {
+        (Vector3::new(0.0, 1.0, 0.0), Vector3::new(1.0, 0.0, 0.0))
+    };
+    let z = Vector3::new(0.0, 0.0, -1.0);
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
+        &[x, y, z],
+    )))
+}
+
+pub fn generate(p: &SceneParams) -> Scene {
+    let camera = CameraModel::phantom4rtk();
+    let mut rng = Rng::new(p.seed);
+    let towers = (0..=p.spans)
+        .map(|i| TowerEnu {
+            id: format!("T{}", i + 1),
+            ground_m: Vector3::new(i as f64 * p.span_length_m, 0.0, 0.0),
+            attach_heights_m: p
+                .phase_names
+                .iter()
+                .map(|n| (n.clone(), p.attach_height_m))
+                .collect(),
+        })
+        .collect();
+    let ledger = LedgerEnu { towers };
+    let mut truth = Vec::new();
+    for span in 1..=p.spans {
+        for (phase, off) in p.phase_offsets_m.iter().enumerate() {
+            for k in 0..p.spacers_per_span {
+                let s = p.span_length_m * (k as f64 + 1.0) / (p.spacers_per_span as f64 + 1.0);
+                let u = s / p.span_length_m;
+                let z = p.attach_height_m - 4.0 * p.sag_m * u * (1.0 - u);
+                // Right of the line (looking east) is south (−N).
+                let e = (span - 1) as f64 * p.span_length_m + s;
+                truth.push((span, phase, Vector3::new(e, -off, z)));
+            }
+        }
+    }
+    let total_m = p.spans as f64 * p.span_length_m;
+    let bias = UnitQuaternion::from_scaled_axis(p.attitude_bias_rad);
+    let mut keyframes = Vec::new();
+    let mut true_attitudes = Vec::new();
+    let mut t_us = 0u64;
+    for (pass, lateral) in p.passes_m.iter().enumerate() {
+        let east = pass % 2 == 0;
+        let n = (total_m / p.keyframe_spacing_m).floor() as usize + 1;
+        for i in 0..n {
+            let along = i as f64 * p.keyframe_spacing_m;
+            let e = if east { along } else { total_m - along };
+            let centre = Vector3::new(e, -lateral, p.flight_height_m);
+            let small =
+                Vector3::new(rng.normal(), rng.normal(), rng.normal()) * p.sigma_attitude_rad;
+            let truth_q = nadir(east) * UnitQuaternion::from_scaled_axis(small * 0.0);
+            let reported_q = truth_q * bias * UnitQuaternion::from_scaled_axis(small);
+            let reported_c = centre
+                + Vector3::new(rng.normal(), rng.normal(), rng.normal() * 1.5) * p.sigma_position_m;
+            let seq = keyframes.len() as u32;
+            let mut detections = Vec::new();
+            for (_, _, x) in &truth {
+                let pc = truth_q.inverse_transform_vector(&(x - centre));
+                let in_view = camera
+                    .pinhole(&pc)
+                    .is_some_and(|ideal| camera.contains(ideal));
+                if let Some(px) = camera.project(&pc).filter(|_| in_view) {
+                    let noisy = px + Vector2::new(rng.normal(), rng.normal()) * p.sigma_px;
+                    if camera.contains(noisy) {
+                        detections.push(Detection {
+                            centroid_px: noisy,
+                            score: 0.9,
+                            area_px: 400,
+                            flags: 0,
+                        });
+                    }
+                }
+            }
+            if rng.uniform() < p.false_per_frame {
+                detections.push(Detection {
+                    centroid_px: Vector2::new(rng.uniform() * 3839.0, rng.uniform() * 2159.0),
+                    score: 0.6,
+                    area_px: 150,
+                    flags: 0,
+                });
+            }
+            // Shuffle the order so association cannot rely on it.
+            for k in (1..detections.len()).rev() {
+                let j = (rng.next_u64() % (k as u64 + 1)) as usize;
+                detections.swap(k, j);
+            }
+            keyframes.push(Keyframe {
+                seq,
+                capture_time_us: t_us,
+                centre_m: reported_c,
+                world_from_camera: reported_q,
+                sigma_position_m: Vector3::new(1.0, 1.0, 1.5) * p.sigma_position_m,
+                sigma_attitude_rad: Vector3::repeat(p.sigma_attitude_rad),
+                fix_type: FixType::RtkFixed,
+                detections,
+            });
+            true_attitudes.push(truth_q);
+            t_us += 500_000;
+        }
+    }
+    Scene {
+        input: SurveyInput {
+            camera,
+            boresight: UnitQuaternion::identity(),
+            keyframes,
+            ledger,
+        },
+        truth,
+        true_attitudes,
+    }
+}

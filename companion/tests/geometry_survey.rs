@@ -1,0 +1,187 @@
+//! The whole geometric solve on seeded synthetic surveys with stated noise (centroid σ 0.5 px, RTK σ 2 cm
+//! horizontal / 3 cm vertical, attitude σ 0.03°, a constant camera-frame attitude bias of (0.5°, −0.4°, 0.3°),
+//! 0.3 false detections per frame, two passes flown back and forth), and its bad-input errors.
+
+mod geometry_scene;
+
+use geometry_scene::{SceneParams, generate};
+use nalgebra::Vector3;
+use sagscope_companion::geometry::Pose;
+use sagscope_companion::ledger::LedgerEnu;
+use sagscope_companion::solve::{SolveConfig, SolveError, SurveySolution, solve_survey};
+use sagscope_companion::triangulate::{TriangulationGates, View, triangulate};
+
+/// Nearest truth for each estimate: (estimate index, truth index, distance).
+fn matches(
+    sol: &SurveySolution,
+    truth: &[(usize, usize, Vector3<f64>)],
+) -> Vec<(usize, usize, f64)> {
+    sol.spacers
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let (j, d) = truth
+                .iter()
+                .enumerate()
+                .map(|(j, t)| (j, (t.2 - s.position_m).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            (i, j, d)
+        })
+        .collect()
+}
+
+#[test]
+fn bundle_adjustment_recovers_spacers_and_beats_raw_priors() {
+    let scene = generate(&SceneParams::small());
+    let cfg = SolveConfig::default();
+    let sol = solve_survey(&scene.input, &cfg).unwrap();
+    println!("{:?}", sol.stats);
+    // Every one of the 14 spacers found once, in the right span and phase.
+    assert_eq!(sol.spacers.len(), scene.truth.len(), "{:?}", sol.stats);
+    let m = matches(&sol, &scene.truth);
+    let mut seen: Vec<usize> = m.iter().map(|x| x.1).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    assert_eq!(seen.len(), scene.truth.len());
+    for &(i, j, _) in &m {
+        let s = &sol.spacers[i];
+        assert_eq!(
+            (s.span, s.phase),
+            (scene.truth[j].0, scene.truth[j].1),
+            "spacer {i}"
+        );
+        assert_eq!(s.phase_name.as_deref(), Some(["L", "R"][s.phase]));
+        assert!(s.n_views >= 6, "spacer {i}: {} views", s.n_views);
+    }
+    let ba_rms = (m.iter().map(|x| x.2 * x.2).sum::<f64>() / m.len() as f64).sqrt();
+    // Raw pose priors alone, same detections: triangulate every spacer's observations.
+    let by_seq = |seq: u32| scene.input.keyframes.iter().find(|k| k.seq == seq).unwrap();
+    let mut raw_sq = 0.0;
+    let gates = TriangulationGates {
+        max_reprojection_px: 1e6,
+        ..TriangulationGates::default()
+    };
+    for &(i, j, _) in &m {
+        let views: Vec<View> = sol.spacers[i]
+            .observations
+            .iter()
+            .map(|&(seq, d)| {
+                let kf = by_seq(seq);
+                View {
+                    pose: Pose {
+                        world_from_camera: kf.world_from_camera,
+                        centre_m: kf.centre_m,
+                    },
+                    observed_px: kf.detections[d].centroid_px,
+                }
+            })
+            .collect();
+        let raw = triangulate(&scene.input.camera, &views, &gates).unwrap();
+        raw_sq += (raw.position_m - scene.truth[j].2).norm_squared();
+    }
+    let raw_rms = (raw_sq / m.len() as f64).sqrt();
+    println!("spacer RMS error: bundle-adjusted {ba_rms:.4} m, raw priors {raw_rms:.4} m");
+    assert!(ba_rms > 0.0 && ba_rms < 0.05, "BA RMS {ba_rms}");
+    assert!(raw_rms > 3.0 * ba_rms, "raw {raw_rms} vs BA {ba_rms}");
+    assert!(sol.stats.reprojection_rms_px < 1.0, "{:?}", sol.stats);
+    // The boresight correction undoes the simulated bias.
+    let bias = nalgebra::UnitQuaternion::from_scaled_axis(SceneParams::small().attitude_bias_rad);
+    let residual_deg = (bias * sol.boresight_correction).angle().to_degrees();
+    assert!(residual_deg < 0.05, "boresight residual {residual_deg}°");
+    // Covariances: positive, and the predicted σ is the size of the actual error.
+    let predicted: f64 = (sol
+        .spacers
+        .iter()
+        .map(|s| s.covariance_m2.trace())
+        .sum::<f64>()
+        / sol.spacers.len() as f64)
+        .sqrt();
+    assert!(
+        predicted > 0.2 * ba_rms && predicted < 5.0 * ba_rms,
+        "σ {predicted} vs rms {ba_rms}"
+    );
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let scene = generate(&SceneParams {
+        spans: 1,
+        span_length_m: 120.0,
+        spacers_per_span: 2,
+        ..SceneParams::small()
+    });
+    let cfg = SolveConfig::default();
+    // Empty span list.
+    let mut one_tower = scene.input.clone();
+    one_tower.ledger = LedgerEnu {
+        towers: vec![scene.input.ledger.towers[0].clone()],
+    };
+    assert_eq!(
+        solve_survey(&one_tower, &cfg),
+        Err(SolveError::NoSpans { towers: 1 })
+    );
+    // Duplicated keyframe ids.
+    let mut dup = scene.input.clone();
+    dup.keyframes[3].seq = dup.keyframes[2].seq;
+    assert!(matches!(
+        solve_survey(&dup, &cfg),
+        Err(SolveError::DuplicateKeyframe { .. })
+    ));
+    // NaN pose and zero σ.
+    let mut nan = scene.input.clone();
+    nan.keyframes[5].centre_m.x = f64::NAN;
+    assert!(matches!(
+        solve_survey(&nan, &cfg),
+        Err(SolveError::InvalidKeyframe {
+            what: "centre_m",
+            ..
+        })
+    ));
+    let mut zero = scene.input.clone();
+    zero.keyframes[1].sigma_attitude_rad.y = 0.0;
+    assert!(matches!(
+        solve_survey(&zero, &cfg),
+        Err(SolveError::InvalidKeyframe { .. })
+    ));
+    // No detections at all.
+    let mut none = scene.input.clone();
+    for k in &mut none.keyframes {
+        k.detections.clear();
+    }
+    assert!(matches!(
+        solve_survey(&none, &cfg),
+        Err(SolveError::NoDetections { .. })
+    ));
+    // A single view of everything: nothing can be triangulated.
+    let mut single = scene.input.clone();
+    let best = single
+        .keyframes
+        .iter()
+        .max_by_key(|k| k.detections.len())
+        .unwrap()
+        .clone();
+    assert!(best.detections.len() >= 2);
+    single.keyframes = vec![best.clone()];
+    assert!(matches!(
+        solve_survey(&single, &cfg),
+        Err(SolveError::NoTracks { .. })
+    ));
+    // All rays parallel: every keyframe at the same place.
+    let mut parallel = scene.input.clone();
+    let first = best.clone();
+    for (i, k) in parallel.keyframes.iter_mut().enumerate() {
+        k.centre_m = first.centre_m;
+        k.world_from_camera = first.world_from_camera;
+        k.detections = first.detections.clone();
+        k.seq = i as u32;
+    }
+    assert!(matches!(
+        solve_survey(&parallel, &cfg),
+        Err(SolveError::NoTracks { .. })
+    ));
+    // An invalid camera.
+    let mut cam = scene.input.clone();
+    cam.camera.f_px = f64::NAN;
+    assert_eq!(solve_survey(&cam, &cfg), Err(SolveError::InvalidCamera));
+}
