@@ -14,13 +14,25 @@ use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
 const ORIGIN: (f64, f64, f64) = (30.5, 114.3, 25.0);
 
 /// A span along east from `a_e`: catenary with parameter c, attachments at 40 m (A) and 40 + dh (B).
-fn span(index: u32, a_e: f64, length: f64, c: f64, dh: f64, n: usize, ground: &GroundModel) -> SpanReport {
+fn span(
+    index: u32,
+    a_e: f64,
+    length: f64,
+    c: f64,
+    dh: f64,
+    n: usize,
+    ground: &GroundModel,
+) -> SpanReport {
     // Vertex x0 such that y(L) − y(0) = dh (bisection), y(0) = 40.
     let (mut lo, mut hi) = (-3000.0, 3000.0);
     let y = |x: f64, x0: f64| c * cosh_m1((x - x0) / c);
     for _ in 0..200 {
         let mid: f64 = 0.5 * (lo + hi);
-        if y(length, mid) - y(0.0, mid) > dh { lo = mid } else { hi = mid }
+        if y(length, mid) - y(0.0, mid) > dh {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     let x0 = 0.5 * (lo + hi);
     let z = |x: f64| 40.0 + y(x, x0) - y(0.0, x0);
@@ -31,12 +43,22 @@ fn span(index: u32, a_e: f64, length: f64, c: f64, dh: f64, n: usize, ground: &G
             if i == 3 && n > 6 {
                 p.z -= 2.5; // one outlier to show
             }
-            SpanPoint { id: 1000 * index as u64 + i as u64, position_m: p, covariance_m2: isotropic_covariance(0.08) }
+            SpanPoint {
+                id: 1000 * index as u64 + i as u64,
+                position_m: p,
+                covariance_m2: isotropic_covariance(0.08),
+            }
         })
         .collect();
     let attach = Attachments {
-        a: Some(AttachHeight { up_m: z(0.0), sigma_m: 0.05 }),
-        b: Some(AttachHeight { up_m: z(length), sigma_m: 0.05 }),
+        a: Some(AttachHeight {
+            up_m: z(0.0),
+            sigma_m: 0.05,
+        }),
+        b: Some(AttachHeight {
+            up_m: z(length),
+            sigma_m: 0.05,
+        }),
         tower_a_xy_m: Vector2::new(a_e, 0.0),
         tower_b_xy_m: Vector2::new(a_e + length, 0.0),
     };
@@ -59,7 +81,11 @@ fn survey() -> SurveyReport {
     for i in -5..90 {
         for j in -10..10 {
             let e = i as f64 * 10.0;
-            g.push(Vector3::new(e, j as f64 * 10.0, 2.0 + 3.0 * (e / 120.0).sin()));
+            g.push(Vector3::new(
+                e,
+                j as f64 * 10.0,
+                2.0 + 3.0 * (e / 120.0).sin(),
+            ));
         }
     }
     let ground = GroundModel::from_enu_points(g).unwrap();
@@ -76,6 +102,10 @@ fn all_report_files_validate() {
     let dir = tempfile::tempdir().unwrap();
     let rep = survey();
     let paths = report::write_all(dir.path(), &rep).unwrap();
+    if let Ok(keep) = std::env::var("SAGSCOPE_KEEP_REPORT") {
+        // For looking at the pictures: SAGSCOPE_KEEP_REPORT=/tmp/report cargo test --test report_files
+        report::write_all(std::path::Path::new(&keep), &rep).unwrap();
+    }
 
     // JSON: parses back into the schema types, with the same content.
     let text = std::fs::read_to_string(&paths.json).unwrap();
@@ -98,8 +128,20 @@ fn all_report_files_validate() {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let contract = [
-        "span", "phase", "from_tower", "to_tower", "true_sag_m", "sag_m", "parabola_sag_m",
-        "catenary_sag_m", "perp_sag_m", "error_m", "error_pct", "sigma_m", "n_spacers", "status",
+        "span",
+        "phase",
+        "from_tower",
+        "to_tower",
+        "true_sag_m",
+        "sag_m",
+        "parabola_sag_m",
+        "catenary_sag_m",
+        "perp_sag_m",
+        "error_m",
+        "error_pct",
+        "sigma_m",
+        "n_spacers",
+        "status",
     ];
     assert_eq!(&header[..contract.len()], &contract);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
@@ -116,7 +158,10 @@ fn all_report_files_validate() {
         assert!((truth - s.true_sag_m.unwrap()).abs() < 0.0006);
         assert_eq!(col("status"), s.result.status.label());
     }
-    assert_eq!(rows[1][header.iter().position(|h| *h == "status").unwrap()], "few_spacers");
+    assert_eq!(
+        rows[1][header.iter().position(|h| *h == "status").unwrap()],
+        "few_spacers"
+    );
 
     // GeoJSON: a FeatureCollection with one line per span, a low point per span and a point per spacer,
     // in lon/lat near the origin.
@@ -166,9 +211,17 @@ fn all_report_files_validate() {
             .filter_map(|n| n.text().map(str::to_owned))
             .collect();
         let sag = format!("sag {:.3} m", s.result.sag_m.unwrap());
-        assert!(texts.iter().any(|t| t.contains(&sag)), "{sag} not in {texts:?}");
+        assert!(
+            texts.iter().any(|t| t.contains(&sag)),
+            "{sag} not in {texts:?}"
+        );
         assert!(texts.iter().any(|t| t.contains("clearance")));
-        assert!(doc.descendants().filter(|n| n.has_tag_name("circle")).count() >= s.result.points.len());
+        assert!(
+            doc.descendants()
+                .filter(|n| n.has_tag_name("circle"))
+                .count()
+                >= s.result.points.len()
+        );
     }
 }
 

@@ -20,11 +20,17 @@ fn value_names_fit_the_ten_byte_field() {
 
 #[test]
 fn named_value_float_is_a_valid_mavlink2_frame() {
-    let header = MavHeader { system_id: 1, component_id: 191, sequence: 7 };
+    let header = MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 7,
+    };
     let bytes = encode_named_value_float(header, 1234, "SAG_S03", 12.345).unwrap();
     assert_eq!(bytes[0], 0xFD, "MAVLink 2 magic");
     let mut reader = MavlinkReader::new(&bytes[..]);
-    let (h, msg) = reader.read_message::<MavMessage>(MavlinkVersion::V2).unwrap();
+    let (h, msg) = reader
+        .read_message::<MavMessage>(MavlinkVersion::V2)
+        .unwrap();
     assert_eq!((h.system_id, h.component_id, h.sequence), (1, 191, 7));
     let MavMessage::NAMED_VALUE_FLOAT(d) = msg else {
         panic!("wrong message {msg:?}");
@@ -35,7 +41,11 @@ fn named_value_float_is_a_valid_mavlink2_frame() {
     // A corrupted byte fails the CRC.
     let mut bad = bytes.clone();
     bad[12] ^= 0x40;
-    assert!(MavlinkReader::new(&bad[..]).read_message::<MavMessage>(MavlinkVersion::V2).is_err());
+    assert!(
+        MavlinkReader::new(&bad[..])
+            .read_message::<MavMessage>(MavlinkVersion::V2)
+            .is_err()
+    );
 }
 
 #[test]
@@ -58,7 +68,11 @@ fn sag_values_arrive_at_the_gcs_endpoint() {
         let MavMessage::NAMED_VALUE_FLOAT(d) = msg else {
             panic!("wrong message");
         };
-        got.push((h.sequence, d.name.to_str().unwrap().trim_end_matches('\0').to_owned(), d.value));
+        got.push((
+            h.sequence,
+            d.name.to_str().unwrap().trim_end_matches('\0').to_owned(),
+            d.value,
+        ));
     }
     assert_eq!(got[0], (0, "SAG_S03L".to_owned(), 16.72_f32));
     assert_eq!(got[1], (1, "SAG_S04".to_owned(), 11.5_f32));
@@ -81,7 +95,11 @@ fn table_shows_progress_sag_and_status() {
     let lines: Vec<&str> = t.lines().collect();
     assert_eq!(lines.len(), 3);
     assert!(lines[1].starts_with("S01  L   T01→T02"));
-    assert!(lines[1].contains("[##########..........]  50%"), "{}", lines[1]);
+    assert!(
+        lines[1].contains("[##########..........]  50%"),
+        "{}",
+        lines[1]
+    );
     assert!(lines[1].contains(" 12.346 ± 0.041"), "{}", lines[1]);
     assert!(lines[2].contains("waiting") && lines[2].contains("[....................]   0%"));
 }

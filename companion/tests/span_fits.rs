@@ -168,8 +168,14 @@ fn noiseless_parabola_is_recovered_exactly() {
         .collect();
     pts.reverse(); // input order must not matter
     let att = Attachments {
-        a: Some(AttachHeight { up_m: a0, sigma_m: 0.05 }),
-        b: Some(AttachHeight { up_m: a0 + a1 * l + a2 * l * l, sigma_m: 0.05 }),
+        a: Some(AttachHeight {
+            up_m: a0,
+            sigma_m: 0.05,
+        }),
+        b: Some(AttachHeight {
+            up_m: a0 + a1 * l + a2 * l * l,
+            sigma_m: 0.05,
+        }),
         tower_a_xy_m: s.tower_a,
         tower_b_xy_m: s.tower_b,
     };
@@ -218,16 +224,26 @@ fn noisy_fits_are_within_bounds_and_sigma_is_honest() {
     let mean_sigma = sigmas.iter().sum::<f64>() / trials as f64;
     let bias = errs.iter().sum::<f64>() / trials as f64;
     assert!(rms > 0.0 && rms < 0.15, "rms {rms}");
-    assert!(bias.abs() < 3.0 * rms / (trials as f64).sqrt() + 0.01, "bias {bias}");
+    assert!(
+        bias.abs() < 3.0 * rms / (trials as f64).sqrt() + 0.01,
+        "bias {bias}"
+    );
     // The propagated 1σ matches the scatter of the errors (within sampling and robust-weighting slack).
     let ratio = rms / mean_sigma;
-    assert!(ratio > 0.75 && ratio < 1.35, "rms {rms} vs mean σ {mean_sigma}");
+    eprintln!("noisy: rms {rms:.4} m, mean σ {mean_sigma:.4} m, bias {bias:+.4} m");
+    assert!(
+        ratio > 0.75 && ratio < 1.35,
+        "rms {rms} vs mean σ {mean_sigma}"
+    );
     let within = errs
         .iter()
         .zip(&sigmas)
         .filter(|(e, s)| e.abs() <= 2.0 * **s)
         .count();
-    assert!(within as f64 >= 0.88 * trials as f64, "{within}/{trials} within 2σ");
+    assert!(
+        within as f64 >= 0.88 * trials as f64,
+        "{within}/{trials} within 2σ"
+    );
 }
 
 /// Closed form for a level span of length L and catenary parameter c. Expanding
@@ -262,6 +278,10 @@ fn parabola_vs_catenary_on_a_long_deep_span_matches_the_closed_form() {
         "{same_tension_gap} vs {expect_gap}"
     );
     let lsq_gap = par - cat;
+    eprintln!(
+        "closed form: LSQ parabola − catenary {lsq_gap:.5} m (L⁴/2688c³ = {:.5} m)",
+        l.powi(4) / (2688.0 * c.powi(3))
+    );
     let expect_lsq = l.powi(4) / (2688.0 * c.powi(3));
     assert!(expect_lsq > 0.04, "deep span: {expect_lsq}");
     assert!(
@@ -280,7 +300,11 @@ fn swing_angle_is_estimated_and_sag_is_in_the_swung_plane() {
         .map(|(i, &x)| s.point(i as u64, x, 0.03))
         .collect();
     let r = fit_span(&pts, &s.attachments(0.05), &SpanConfig::default(), None).unwrap();
-    assert!((r.frame.swing_angle_deg - 20.0).abs() < 1e-6, "{:?}", r.frame);
+    assert!(
+        (r.frame.swing_angle_deg - 20.0).abs() < 1e-6,
+        "{:?}",
+        r.frame
+    );
     assert!(r.frame.plane_rms_m < 1e-8);
     let (sag, _) = s.true_sag();
     assert!((r.sag_m.unwrap() - sag).abs() < 1e-6);
@@ -306,10 +330,19 @@ fn outlier_is_flagged_kept_and_does_not_bias_the_sag() {
     let r = fit_span(&pts, &s.attachments(0.05), &SpanConfig::default(), None).unwrap();
     assert!(r.flags.contains(&SpanFlag::Outliers));
     assert_eq!(r.points.len(), 9, "flagged, not dropped");
-    let flagged: Vec<u64> = r.points.iter().filter(|p| p.outlier).map(|p| p.id).collect();
+    let flagged: Vec<u64> = r
+        .points
+        .iter()
+        .filter(|p| p.outlier)
+        .map(|p| p.id)
+        .collect();
     assert_eq!(flagged, vec![104]);
     let (sag, _) = s.true_sag();
-    assert!((r.sag_m.unwrap() - sag).abs() < 1e-3, "{} vs {sag}", r.sag_m.unwrap());
+    assert!(
+        (r.sag_m.unwrap() - sag).abs() < 1e-3,
+        "{} vs {sag}",
+        r.sag_m.unwrap()
+    );
     // A plain least-squares fit would have been pulled by decimetres.
     let cfg = SpanConfig {
         outlier_sigma: f64::INFINITY,
@@ -427,7 +460,12 @@ fn clearance_and_temperature_come_with_the_fit() {
     let r = fit_span(&pts, &s.attachments(0.05), &cfg, Some(&ground)).unwrap();
     let c = r.clearance.unwrap();
     let low = s.enu(s.x0_m, s.y0_m).z;
-    assert!((c.min_clearance_m - (low + 4.0)).abs() < 0.01, "{} vs {}", c.min_clearance_m, low + 4.0);
+    assert!(
+        (c.min_clearance_m - (low + 4.0)).abs() < 0.01,
+        "{} vs {}",
+        c.min_clearance_m,
+        low + 4.0
+    );
     assert!(c.ground_profile.len() > 100);
     let t = r.thermal.unwrap();
     assert!(t.possible);

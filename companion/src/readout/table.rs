@@ -61,12 +61,12 @@ impl SpanProgress {
         } else {
             0.0
         };
-        let status = if r.status == SpanStatus::Ok && r.flags.contains(&crate::span::SpanFlag::Outliers)
-        {
-            "ok+outliers".to_owned()
-        } else {
-            r.status.label().to_owned()
-        };
+        let status =
+            if r.status == SpanStatus::Ok && r.flags.contains(&crate::span::SpanFlag::Outliers) {
+                "ok+outliers".to_owned()
+            } else {
+                r.status.label().to_owned()
+            };
         Self {
             span,
             phase: phase.to_owned(),
@@ -86,7 +86,9 @@ const BAR: usize = 20;
 /// The table as text (header + one line per row), without terminal control codes.
 pub fn render_table(rows: &[SpanProgress]) -> String {
     let mut out = String::new();
-    out.push_str("span ph  towers          coverage              spacers  sag (m)          status\n");
+    out.push_str(
+        "span ph  towers          coverage              spacers  sag (m)          status\n",
+    );
     for r in rows {
         let filled = ((r.coverage.clamp(0.0, 1.0) * BAR as f64).round() as usize).min(BAR);
         let bar: String = "#".repeat(filled) + &".".repeat(BAR - filled);

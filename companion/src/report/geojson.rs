@@ -70,7 +70,10 @@ fn span_features(s: &SpanReport, frame: &LocalFrame) -> Vec<Value> {
             m.insert("sag_m".into(), json!(r.sag_m));
             m.insert("sigma_m".into(), json!(r.sigma_m));
             m.insert("perp_sag_m".into(), json!(rep.map(|c| c.sag.perp_sag_m)));
-            m.insert("midspan_sag_m".into(), json!(rep.map(|c| c.sag.midspan_sag_m)));
+            m.insert(
+                "midspan_sag_m".into(),
+                json!(rep.map(|c| c.sag.midspan_sag_m)),
+            );
             m.insert(
                 "parabola_sag_m".into(),
                 json!(r.parabola.as_ref().map(|c| c.sag.sag_m)),

@@ -76,7 +76,8 @@ impl SpanReport {
     /// Error as a percentage of the reference.
     pub fn error_pct(&self) -> Option<f64> {
         let t = self.true_sag_m?;
-        (t != 0.0).then(|| 100.0 * self.error_m().unwrap_or(f64::NAN) / t)
+        (t != 0.0)
+            .then(|| 100.0 * self.error_m().unwrap_or(f64::NAN) / t)
             .filter(|v| v.is_finite())
     }
 

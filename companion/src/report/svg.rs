@@ -78,7 +78,7 @@ fn summary(s: &SpanReport) -> (String, String) {
     if let Some(t) = s.true_sag_m {
         parts.push(format!("reference {t:.3} m"));
         if let (Some(e), Some(p)) = (s.error_m(), s.error_pct()) {
-            parts.push(format!("error {e:+.3} m ({p:+.2} %)"));
+            parts.push(format!("error {:+.3} m ({:+.2} %)", e + 0.0, p + 0.0));
         }
     }
     if let Some(p) = &r.parabola {
@@ -109,19 +109,37 @@ where
     root.fill(&WHITE)?;
     let (line1, line2) = summary(s);
     let (head, body) = root.split_vertically(92);
-    head.draw(&Text::new(title(s), (20, 10), ("sans-serif", 26).into_font().color(&BLACK)))?;
-    head.draw(&Text::new(line1, (20, 44), ("sans-serif", 17).into_font().color(&CATENARY)))?;
-    let status_color = if r.status == SpanStatus::Ok { BLACK } else { OUTLIER };
-    head.draw(&Text::new(line2, (20, 68), ("sans-serif", 15).into_font().color(&status_color)))?;
+    head.draw(&Text::new(
+        title(s),
+        (20, 10),
+        ("sans-serif", 26).into_font().color(&BLACK),
+    ))?;
+    head.draw(&Text::new(
+        line1,
+        (20, 44),
+        ("sans-serif", 17).into_font().color(&CATENARY),
+    ))?;
+    let status_color = if r.status == SpanStatus::Ok {
+        BLACK
+    } else {
+        OUTLIER
+    };
+    head.draw(&Text::new(
+        line2,
+        (20, 68),
+        ("sans-serif", 15).into_font().color(&status_color),
+    ))?;
 
     let xa = r.attach_a.map_or(0.0, |a| a.x_m);
     let xb = r.attach_b.map_or(r.span_length_m, |b| b.x_m);
-    let cat = r.catenary.as_ref().map(|c| {
-        Curve::from_params(c.model, &Vector3::from(c.params))
-    });
-    let par = r.parabola.as_ref().map(|c| {
-        Curve::from_params(c.model, &Vector3::from(c.params))
-    });
+    let cat = r
+        .catenary
+        .as_ref()
+        .map(|c| Curve::from_params(c.model, &Vector3::from(c.params)));
+    let par = r
+        .parabola
+        .as_ref()
+        .map(|c| Curve::from_params(c.model, &Vector3::from(c.params)));
     let reported = reported_curve(r);
     let cat_line = cat.as_ref().map(|c| curve_line(r, c, xa, xb));
     let par_line = par.as_ref().map(|c| curve_line(r, c, xa, xb));
@@ -129,7 +147,12 @@ where
     let mut ys: Vec<f64> = r
         .points
         .iter()
-        .flat_map(|p| [p.position_enu_m[2] - p.sigma_y_m, p.position_enu_m[2] + p.sigma_y_m])
+        .flat_map(|p| {
+            [
+                p.position_enu_m[2] - p.sigma_y_m,
+                p.position_enu_m[2] + p.sigma_y_m,
+            ]
+        })
         .collect();
     for l in [&cat_line, &par_line].into_iter().flatten() {
         ys.extend(l.iter().map(|p| p.1));
@@ -147,7 +170,8 @@ where
         let lo = ys.iter().cloned().fold(f64::MAX, f64::min);
         let hi = ys.iter().cloned().fold(f64::MIN, f64::max);
         let pad = ((hi - lo) * 0.08).max(1.0);
-        (lo - pad, hi + pad)
+        // Extra headroom for the legend above the lower attachment.
+        (lo - pad, hi + 4.0 * pad)
     };
     let xpad = 0.03 * (xb - xa).abs().max(1.0);
     let (x0, x1) = (xa.min(xb) - xpad, xa.max(xb) + xpad);
@@ -169,25 +193,53 @@ where
     if let Some(c) = &r.clearance {
         let profile: Vec<(f64, f64)> = c.ground_profile.iter().map(|g| (g[0], g[1])).collect();
         chart
-            .draw_series(AreaSeries::new(profile, ymin, GROUND.mix(0.25)).border_style(GROUND.stroke_width(2)))?
+            .draw_series(
+                AreaSeries::new(profile, ymin, GROUND.mix(0.25))
+                    .border_style(GROUND.stroke_width(2)),
+            )?
             .label("ground")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 24, y + 5)], GROUND.mix(0.4).filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 24, y + 5)], GROUND.mix(0.4).filled())
+            });
     }
     if let (Some(a), Some(b)) = (&r.attach_a, &r.attach_b) {
         let chord = vec![(a.x_m, a.position_enu_m[2]), (b.x_m, b.position_enu_m[2])];
         chart
             .draw_series(LineSeries::new(chord, BLACK.mix(0.6).stroke_width(2)))?
             .label("chord A–B")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.mix(0.6).stroke_width(2)));
-        chart.draw_series(
-            [a, b]
-                .iter()
-                .map(|p| Rectangle::new(
-                    [(p.x_m - 0.004 * (x1 - x0), p.position_enu_m[2] - 0.006 * (ymax - ymin)),
-                     (p.x_m + 0.004 * (x1 - x0), p.position_enu_m[2] + 0.006 * (ymax - ymin))],
-                    BLACK.filled(),
-                )),
-        )?;
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], BLACK.mix(0.6).stroke_width(2))
+            });
+        for (p, name) in [(a, &s.from_tower), (b, &s.to_tower)] {
+            let dx = if p.x_m > 0.5 * (x0 + x1) {
+                -0.07
+            } else {
+                0.012
+            };
+            chart.draw_series(std::iter::once(Text::new(
+                name.to_string(),
+                (
+                    p.x_m + dx * (x1 - x0),
+                    p.position_enu_m[2] + 0.03 * (ymax - ymin),
+                ),
+                ("sans-serif", 16).into_font().color(&BLACK),
+            )))?;
+        }
+        chart.draw_series([a, b].iter().map(|p| {
+            Rectangle::new(
+                [
+                    (
+                        p.x_m - 0.004 * (x1 - x0),
+                        p.position_enu_m[2] - 0.006 * (ymax - ymin),
+                    ),
+                    (
+                        p.x_m + 0.004 * (x1 - x0),
+                        p.position_enu_m[2] + 0.006 * (ymax - ymin),
+                    ),
+                ],
+                BLACK.filled(),
+            )
+        }))?;
     }
     if let Some(l) = par_line {
         chart
@@ -205,15 +257,30 @@ where
     let outliers: Vec<_> = r.points.iter().filter(|p| p.outlier).collect();
     chart.draw_series(inliers.iter().map(|p| {
         let z = p.position_enu_m[2];
-        ErrorBar::new_vertical(p.x_m, z - p.sigma_y_m, z, z + p.sigma_y_m, BLACK.stroke_width(2), 10)
+        ErrorBar::new_vertical(
+            p.x_m,
+            z - p.sigma_y_m,
+            z,
+            z + p.sigma_y_m,
+            BLACK.stroke_width(2),
+            10,
+        )
     }))?;
     chart
-        .draw_series(inliers.iter().map(|p| Circle::new((p.x_m, p.position_enu_m[2]), 5, BLACK.filled())))?
+        .draw_series(
+            inliers
+                .iter()
+                .map(|p| Circle::new((p.x_m, p.position_enu_m[2]), 5, BLACK.filled())),
+        )?
         .label("spacer centre ± 1σ")
         .legend(|(x, y)| Circle::new((x + 12, y), 5, BLACK.filled()));
     if !outliers.is_empty() {
         chart
-            .draw_series(outliers.iter().map(|p| Cross::new((p.x_m, p.position_enu_m[2]), 8, OUTLIER.stroke_width(3))))?
+            .draw_series(
+                outliers
+                    .iter()
+                    .map(|p| Cross::new((p.x_m, p.position_enu_m[2]), 8, OUTLIER.stroke_width(3))),
+            )?
             .label("outlier (not used)")
             .legend(|(x, y)| Cross::new((x + 12, y), 6, OUTLIER.stroke_width(3)));
     }
@@ -226,10 +293,17 @@ where
         let top = up(r, xs, y_chord);
         let bottom = up(r, xs, c.eval(xs));
         chart
-            .draw_series(LineSeries::new(vec![(xs, top), (xs, bottom)], SAG.stroke_width(4)))?
+            .draw_series(LineSeries::new(
+                vec![(xs, top), (xs, bottom)],
+                SAG.stroke_width(4),
+            ))?
             .label("largest sag")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], SAG.stroke_width(4)));
-        chart.draw_series([top, bottom].iter().map(|z| Circle::new((xs, *z), 4, SAG.filled())))?;
+        chart.draw_series(
+            [top, bottom]
+                .iter()
+                .map(|z| Circle::new((xs, *z), 4, SAG.filled())),
+        )?;
         chart.draw_series(std::iter::once(Text::new(
             format!("sag {:.3} m", rep.sag.sag_m),
             (xs + 0.01 * (x1 - x0), 0.5 * (top + bottom)),
@@ -250,9 +324,16 @@ where
             ("sans-serif", 16).into_font().color(&GROUND),
         )))?;
     }
+    // The legend goes into the top corner above the lower attachment, away from the chord.
+    let legend_corner = match (&r.attach_a, &r.attach_b) {
+        (Some(a), Some(b)) if a.position_enu_m[2] > b.position_enu_m[2] => {
+            SeriesLabelPosition::UpperRight
+        }
+        _ => SeriesLabelPosition::UpperLeft,
+    };
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperMiddle)
+        .position(legend_corner)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
         .label_font(("sans-serif", 15))

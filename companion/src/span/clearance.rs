@@ -95,7 +95,10 @@ impl GroundModel {
 
     /// As [`GroundModel::from_csv`], from text.
     pub fn from_csv_str(text: &str, frame: &LocalFrame) -> Result<Self, GroundError> {
-        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
         let (_, header) = lines.next().ok_or(GroundError::Empty)?;
         let cols: Vec<String> = header.split(',').map(|c| c.trim().to_lowercase()).collect();
         let idx = |name: &str| cols.iter().position(|c| c == name);
@@ -158,7 +161,7 @@ impl GroundModel {
         let mut near: Vec<(f64, usize)> = Vec::new();
         for di in -1..=1 {
             for dj in -1..=1 {
-                if let Some(v) = self.grid.get(&(ci + di, cj + dj)) {
+                if let Some(v) = self.grid.get(&(ci.saturating_add(di), cj.saturating_add(dj))) {
                     for &k in v {
                         let p = &self.points[k];
                         let d2 = (p.x - e_m).powi(2) + (p.y - n_m).powi(2);
@@ -256,7 +259,10 @@ mod tests {
         let g = GroundModel::from_enu_points(pts).unwrap();
         for (e, n) in [(3.3, 1.0), (201.7, -33.0), (399.0, 49.0)] {
             let h = g.height_at(e, n).unwrap();
-            assert!((h - (5.0 + 0.02 * e - 0.01 * n)).abs() < 1e-9, "{e},{n}: {h}");
+            assert!(
+                (h - (5.0 + 0.02 * e - 0.01 * n)).abs() < 1e-9,
+                "{e},{n}: {h}"
+            );
         }
         assert!(g.height_at(700.0, 0.0).is_none());
     }

@@ -135,7 +135,10 @@ mod tests {
                     let fd = (Curve::from_params(c.kind(), &pp).eval(x)
                         - Curve::from_params(c.kind(), &pm).eval(x))
                         / (2.0 * h);
-                    assert!((fd - g[j]).abs() < 1e-6 * g[j].abs().max(1.0), "{c:?} x={x} j={j}");
+                    assert!(
+                        (fd - g[j]).abs() < 1e-6 * g[j].abs().max(1.0),
+                        "{c:?} x={x} j={j}"
+                    );
                 }
                 let h = 1e-4;
                 let fd = (c.eval(x + h) - c.eval(x - h)) / (2.0 * h);
@@ -147,7 +150,8 @@ mod tests {
     #[test]
     fn cosh_m1_is_accurate_for_small_arguments() {
         let t = 1e-5_f64;
-        assert!((cosh_m1(t) - t * t / 2.0).abs() < 1e-22);
+        // Relative error of the series' leading term is t²/12 ≈ 1e-11; naive cosh(t) − 1 would lose 6 digits.
+        assert!((cosh_m1(t) / (t * t / 2.0) - 1.0).abs() < 1e-10);
         assert!((cosh_m1(1.0) - (1.0_f64.cosh() - 1.0)).abs() < 1e-15);
     }
 }

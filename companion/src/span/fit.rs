@@ -133,36 +133,37 @@ pub fn fit_span(
         flags.push(SpanFlag::LowPointAtSupport);
     }
 
-    let attach_result = |known: Option<&AttachHeight>, s_m: f64, x_m: f64| -> Option<AttachResult> {
-        match (known, reported_fit) {
-            (_, Some(f)) => {
-                let y = f.curve.eval(x_m);
-                Some(AttachResult {
-                    source: if known.is_some() {
-                        AttachSource::Ledger
-                    } else {
-                        AttachSource::Estimated
-                    },
-                    x_m,
-                    y_m: y,
-                    sigma_m: propagate(&f.curve, &f.covariance, |c| c.eval(x_m)),
-                    position_enu_m: plane.to_enu(x_m, y).into(),
-                })
+    let attach_result =
+        |known: Option<&AttachHeight>, s_m: f64, x_m: f64| -> Option<AttachResult> {
+            match (known, reported_fit) {
+                (_, Some(f)) => {
+                    let y = f.curve.eval(x_m);
+                    Some(AttachResult {
+                        source: if known.is_some() {
+                            AttachSource::Ledger
+                        } else {
+                            AttachSource::Estimated
+                        },
+                        x_m,
+                        y_m: y,
+                        sigma_m: propagate(&f.curve, &f.covariance, |c| c.eval(x_m)),
+                        position_enu_m: plane.to_enu(x_m, y).into(),
+                    })
+                }
+                (Some(a), None) => {
+                    let p = plane.point_at(s_m, a.up_m);
+                    let xy = plane.to_xy(&p);
+                    Some(AttachResult {
+                        source: AttachSource::Ledger,
+                        x_m: xy.x,
+                        y_m: xy.y,
+                        sigma_m: a.sigma_m,
+                        position_enu_m: p.into(),
+                    })
+                }
+                (None, None) => None,
             }
-            (Some(a), None) => {
-                let p = plane.point_at(s_m, a.up_m);
-                let xy = plane.to_xy(&p);
-                Some(AttachResult {
-                    source: AttachSource::Ledger,
-                    x_m: xy.x,
-                    y_m: xy.y,
-                    sigma_m: a.sigma_m,
-                    position_enu_m: p.into(),
-                })
-            }
-            (None, None) => None,
-        }
-    };
+        };
     let attach_a = attach_result(attach.a.as_ref(), 0.0, xa);
     let attach_b = attach_result(attach.b.as_ref(), span_s_m, xb);
 

@@ -70,12 +70,10 @@ impl ConductorPlane {
         let mut c = Vector3::zeros();
         let mut cov = Matrix3::zeros();
         let mut swing_estimated = false;
-        if want_swing {
-            if let Some((c3, cov3)) = weighted_lateral_fit::<3>(&rows) {
-                c = c3;
-                cov = cov3;
-                swing_estimated = true;
-            }
+        if want_swing && let Some((c3, cov3)) = weighted_lateral_fit::<3>(&rows) {
+            c = c3;
+            cov = cov3;
+            swing_estimated = true;
         }
         if !swing_estimated && rows.len() >= 2 {
             if let Some((c2, cov2)) = weighted_lateral_fit::<2>(&rows) {

@@ -224,7 +224,7 @@ pub fn catenary_seed(parabola: &Curve) -> Option<Curve> {
     let Curve::Parabola { a0, a1, a2 } = *parabola else {
         return None;
     };
-    if !(a2 > 0.0) {
+    if a2.is_nan() || a2 <= 0.0 {
         return None;
     }
     let x0 = -a1 / (2.0 * a2);
@@ -264,7 +264,7 @@ pub fn fit_catenary_weighted(
         (jtj, jtr)
     };
     let mut p = start.params();
-    if !(p[2] > 0.0) {
+    if p[2].is_nan() || p[2] <= 0.0 {
         return None;
     }
     let mut f = cost(&p);
@@ -282,7 +282,7 @@ pub fn fit_catenary_weighted(
                 continue;
             };
             let q = p + step;
-            if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
+            if q[2].is_nan() || q[2] <= 0.0 || !q.iter().all(|v| v.is_finite()) {
                 lambda *= 10.0;
                 continue;
             }
@@ -310,10 +310,10 @@ pub fn fit_catenary_weighted(
     finish(&p, &normal)
 }
 
-fn finish(
-    p: &Vector3<f64>,
-    normal: &dyn Fn(&Vector3<f64>) -> (Matrix3<f64>, Vector3<f64>),
-) -> Option<(Curve, Matrix3<f64>)> {
+/// Normal equations (JᵀWJ, JᵀWr) at a parameter vector.
+type NormalEquations<'a> = dyn Fn(&Vector3<f64>) -> (Matrix3<f64>, Vector3<f64>) + 'a;
+
+fn finish(p: &Vector3<f64>, normal: &NormalEquations<'_>) -> Option<(Curve, Matrix3<f64>)> {
     let (jtj, _) = normal(p);
     let cov = jtj.try_inverse()?;
     let ok = cov.iter().all(|v| v.is_finite()) && p[2] > 0.0;

@@ -40,12 +40,13 @@ pub fn sag_values(curve: &Curve, xa_m: f64, xb_m: f64) -> SagValues {
     let m = (yb - ya) / (xb_m - xa_m);
     let d = |x: f64| ya + m * (x - xa_m) - curve.eval(x);
     let mut best = (0.0, xa_m);
-    if let Some(xs) = curve.station_of_slope(m) {
-        if xs > xa_m && xs < xb_m {
-            let v = d(xs);
-            if v > best.0 {
-                best = (v, xs);
-            }
+    if let Some(xs) = curve.station_of_slope(m)
+        && xs > xa_m
+        && xs < xb_m
+    {
+        let v = d(xs);
+        if v > best.0 {
+            best = (v, xs);
         }
     }
     if best.0 == 0.0 {
@@ -83,7 +84,11 @@ pub fn propagate(curve: &Curve, cov: &Matrix3<f64>, f: impl Fn(&Curve) -> f64) -
         g[j] = (fp - fm) / (2.0 * h);
     }
     let v = (g.transpose() * cov * g)[(0, 0)];
-    if v.is_finite() { v.max(0.0).sqrt() } else { 0.0 }
+    if v.is_finite() {
+        v.max(0.0).sqrt()
+    } else {
+        0.0
+    }
 }
 
 /// The full readout of one fitted curve.

@@ -245,7 +245,10 @@ mod tests {
         let (d, _) = sag_at(&drake(), 400.0, 12.0, 25.0, 26.0).unwrap();
         let per_k = d - 12.0;
         let inextensible = 3.0 * 400.0_f64.powi(2) * 19.0e-6 / (16.0 * 12.0);
-        assert!(per_k > 0.01 && per_k < inextensible, "{per_k} vs {inextensible}");
+        assert!(
+            per_k > 0.01 && per_k < inextensible,
+            "{per_k} vs {inextensible}"
+        );
     }
 
     #[test]
