@@ -31,7 +31,9 @@ fn sim_binary() -> PathBuf {
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
-    let exe = target.join("debug").join(format!("sagscope-sim{}", std::env::consts::EXE_SUFFIX));
+    let exe = target
+        .join("debug")
+        .join(format!("sagscope-sim{}", std::env::consts::EXE_SUFFIX));
     assert!(exe.exists(), "{} missing", exe.display());
     exe
 }
@@ -65,21 +67,37 @@ fn smoke_survey_with_loss_and_a_ground_restart() {
 
     for (name, run) in [("uninterrupted", &plain), ("restarted", &restarted)] {
         let report = run.onboard_report.as_ref().expect("onboard REPORT line");
-        assert_eq!(report["unacked"], 0, "{name}: onboard left unacknowledged messages: {report}");
+        assert_eq!(
+            report["unacked"], 0,
+            "{name}: onboard left unacknowledged messages: {report}"
+        );
         let acc = accuracy(&run.spans, 2);
         assert_eq!(acc.n_missing, 0, "{name}: spans missing: {:?}", run.spans);
         for r in &run.spans {
             let pct = r.error_pct.expect("error_pct");
-            assert!(pct.abs() < 3.0, "{name}: span {} phase {} error {pct:.2} %", r.span, r.phase);
+            assert!(
+                pct.abs() < 3.0,
+                "{name}: span {} phase {} error {pct:.2} %",
+                r.span,
+                r.phase
+            );
         }
-        assert!(acc.mean_abs_error_m < 0.08, "{name}: mean |error| {} m", acc.mean_abs_error_m);
+        assert!(
+            acc.mean_abs_error_m < 0.08,
+            "{name}: mean |error| {} m",
+            acc.mean_abs_error_m
+        );
     }
     // The restart changes nothing: same keyframes stored, same solution.
     assert_eq!(plain.spans.len(), restarted.spans.len());
     for (a, b) in plain.spans.iter().zip(&restarted.spans) {
         assert_eq!((a.span, &a.phase), (b.span, &b.phase));
         let (sa, sb) = (a.sag_m.unwrap(), b.sag_m.unwrap());
-        assert!((sa - sb).abs() < 1e-3, "span {}: {sa} vs {sb} after the restart", a.span);
+        assert!(
+            (sa - sb).abs() < 1e-3,
+            "span {}: {sa} vs {sb} after the restart",
+            a.span
+        );
         assert_eq!(a.n_spacers, b.n_spacers);
     }
 }

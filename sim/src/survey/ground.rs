@@ -73,7 +73,8 @@ pub struct GroundOutcome {
 
 /// Reference sags from a `truth.json` (contract 3).
 pub fn reference_sags(truth_json: &str) -> Result<ReferenceSags> {
-    let v: serde_json::Value = serde_json::from_str(truth_json).context("truth.json is not JSON")?;
+    let v: serde_json::Value =
+        serde_json::from_str(truth_json).context("truth.json is not JSON")?;
     let mut out = BTreeMap::new();
     for span in v["spans"].as_array().into_iter().flatten() {
         let Some(index) = span["span"].as_u64() else {
@@ -152,8 +153,8 @@ pub fn run_ground(args: &GroundArgs, stop: Arc<AtomicBool>) -> Result<GroundOutc
             .await
             .context("ground service")
     })?;
-    let outcome = replay(&args.db, &args.db, carrier, &mut solver, unix_now_ms())
-        .context("final solve")?;
+    let outcome =
+        replay(&args.db, &args.db, carrier, &mut solver, unix_now_ms()).context("final solve")?;
     let mut paths = None;
     if let Some(last) = outcome.solutions.last() {
         let spans = span_reports(&last.outcome.spans);

@@ -22,7 +22,11 @@ pub enum OverrideError {
     NotAContainer { path: String, segment: String },
     /// An array index is out of range or not a number.
     #[error("override `{path}`: `{segment}` is not a valid index (array has {len} items)")]
-    BadIndex { path: String, segment: String, len: usize },
+    BadIndex {
+        path: String,
+        segment: String,
+        len: usize,
+    },
     /// The scenario text itself is not valid TOML.
     #[error("scenario is not valid TOML: {0}")]
     Parse(String),
@@ -42,7 +46,9 @@ pub fn apply_overrides(text: &str, sets: &[String]) -> Result<String, OverrideEr
 
 fn parse_value(raw: &str) -> Value {
     match format!("v = {raw}").parse::<Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| Value::String(raw.to_string())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| Value::String(raw.to_string())),
         Err(_) => Value::String(raw.to_string()),
     }
 }
@@ -58,10 +64,11 @@ fn child<'a>(
             if create && !t.contains_key(segment) {
                 t.insert(segment.to_string(), Value::Table(Table::new()));
             }
-            t.get_mut(segment).ok_or_else(|| OverrideError::NotAContainer {
-                path: path.to_string(),
-                segment: segment.to_string(),
-            })
+            t.get_mut(segment)
+                .ok_or_else(|| OverrideError::NotAContainer {
+                    path: path.to_string(),
+                    segment: segment.to_string(),
+                })
         }
         Value::Array(a) => {
             let len = a.len();
@@ -153,6 +160,9 @@ mod tests {
             apply_overrides(TEXT, &["seed.x=1".into()]),
             Err(OverrideError::NotAContainer { .. })
         ));
-        assert!(matches!(apply_overrides("= broken", &[]), Err(OverrideError::Parse(_))));
+        assert!(matches!(
+            apply_overrides("= broken", &[]),
+            Err(OverrideError::Parse(_))
+        ));
     }
 }

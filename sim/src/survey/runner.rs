@@ -69,9 +69,11 @@ pub struct SurveyOutcome {
 
 /// Loads a scenario with overrides and seed applied.
 pub fn load_scenario(path: &Path, sets: &[String], seed: Option<u64>) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let text = apply_overrides(&text, sets)?;
-    let mut s = Scenario::from_toml(&text).with_context(|| format!("scenario {}", path.display()))?;
+    let mut s =
+        Scenario::from_toml(&text).with_context(|| format!("scenario {}", path.display()))?;
     if let Some(seed) = seed {
         s.seed = seed;
     }
@@ -89,8 +91,20 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
          p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\n\
          origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[uplink]\ndrain_timeout_ms = 120000\n",
-        c.width_px, c.height_px, c.f_px, c.x0_px, c.y0_px, c.k1, c.k2, c.p1, c.p2, c.a, c.b,
-        s.origin.lat_deg, s.origin.lon_deg, s.origin.h_m
+        c.width_px,
+        c.height_px,
+        c.f_px,
+        c.x0_px,
+        c.y0_px,
+        c.k1,
+        c.k2,
+        c.p1,
+        c.p2,
+        c.a,
+        c.b,
+        s.origin.lat_deg,
+        s.origin.lon_deg,
+        s.origin.h_m
     ))
 }
 
@@ -321,8 +335,8 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     span_bar.set_position(solved.load(Ordering::Relaxed).min(world.spans.len() as u64));
     span_bar.finish();
     let spans_csv = csv.unwrap_or_else(|| out.join("spans.csv"));
-    let spans = read_spans_csv(&spans_csv)
-        .with_context(|| format!("reading {}", spans_csv.display()))?;
+    let spans =
+        read_spans_csv(&spans_csv).with_context(|| format!("reading {}", spans_csv.display()))?;
     Ok(SurveyOutcome {
         spans,
         spans_csv,

@@ -51,13 +51,26 @@ pub fn parse_spans_csv(text: &str) -> Result<Vec<SpanRow>> {
     let col = |name: &str| header.iter().position(|h| h.trim() == name);
     let need = |name: &str| col(name).with_context(|| format!("spans.csv has no `{name}` column"));
     let (c_span, c_phase, c_sag) = (need("span")?, need("phase")?, need("sag_m")?);
-    let (c_true, c_para, c_sigma) = (need("true_sag_m")?, need("parabola_sag_m")?, need("sigma_m")?);
-    let (c_from, c_to, c_n, c_status) = (col("from_tower"), col("to_tower"), col("n_spacers"), col("status"));
+    let (c_true, c_para, c_sigma) = (
+        need("true_sag_m")?,
+        need("parabola_sag_m")?,
+        need("sigma_m")?,
+    );
+    let (c_from, c_to, c_n, c_status) = (
+        col("from_tower"),
+        col("to_tower"),
+        col("n_spacers"),
+        col("status"),
+    );
     let (c_err, c_pct) = (col("error_m"), col("error_pct"));
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let f = split_csv(line);
-        let get = |c: Option<usize>| c.and_then(|c| f.get(c)).map(|s| s.trim().to_owned()).unwrap_or_default();
+        let get = |c: Option<usize>| {
+            c.and_then(|c| f.get(c))
+                .map(|s| s.trim().to_owned())
+                .unwrap_or_default()
+        };
         let num = |c: Option<usize>| get(c).parse::<f64>().ok().filter(|v| v.is_finite());
         let Ok(span) = get(Some(c_span)).parse::<u32>() else {
             bail!("spans.csv row {}: bad span {:?}", i + 2, get(Some(c_span)));
@@ -145,8 +158,15 @@ pub fn accuracy(rows: &[SpanRow], expected: usize) -> Accuracy {
     Accuracy {
         n_measured: n,
         n_missing: expected.saturating_sub(n),
-        mean_abs_error_m: if n == 0 { f64::NAN } else { errs.iter().map(|e| e.0.abs()).sum::<f64>() / n as f64 },
-        max_abs_error_pct: errs.iter().map(|e| e.1.abs()).fold(if n == 0 { f64::NAN } else { 0.0 }, f64::max),
+        mean_abs_error_m: if n == 0 {
+            f64::NAN
+        } else {
+            errs.iter().map(|e| e.0.abs()).sum::<f64>() / n as f64
+        },
+        max_abs_error_pct: errs
+            .iter()
+            .map(|e| e.1.abs())
+            .fold(if n == 0 { f64::NAN } else { 0.0 }, f64::max),
     }
 }
 
