@@ -10,13 +10,22 @@ fn bench(c: &mut Criterion) {
     let s = Scenario::load(&p).unwrap();
     let scene = sagscope_sim::cli::scene(&s).unwrap();
     let tr = Trajectory::new(scene.world(), &s.flight);
-    let pose = tr.state(60.0).camera_pose(&nalgebra::UnitQuaternion::identity());
+    let pose = tr
+        .state(60.0)
+        .camera_pose(&nalgebra::UnitQuaternion::identity());
     let opts = RenderOptions::default();
     let full = Viewport::full(scene.camera());
     let mut g = c.benchmark_group("render");
     g.sample_size(10);
-    g.bench_function("frame_3840x2160", |b| b.iter(|| scene.render(&pose, &opts, &full)));
-    let tile = Viewport { x0: 1800, y0: 900, width: 256, height: 256 };
+    g.bench_function("frame_3840x2160", |b| {
+        b.iter(|| scene.render(&pose, &opts, &full))
+    });
+    let tile = Viewport {
+        x0: 1800,
+        y0: 900,
+        width: 256,
+        height: 256,
+    };
     g.bench_function("tile_256", |b| b.iter(|| scene.render(&pose, &opts, &tile)));
     g.finish();
 }

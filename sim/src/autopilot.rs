@@ -11,9 +11,9 @@
 //! ahead of rendered frames in simulated time.
 
 use mavlink::dialects::common::{
-    ATTITUDE_QUATERNION_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA,
-    GimbalDeviceErrorFlags, GimbalDeviceFlags, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavMessage,
-    MavModeFlag, MavState, MavType, SYSTEM_TIME_DATA,
+    ATTITUDE_QUATERNION_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA, GLOBAL_POSITION_INT_DATA,
+    GPS_RAW_INT_DATA, GimbalDeviceErrorFlags, GimbalDeviceFlags, GpsFixType, HEARTBEAT_DATA,
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, SYSTEM_TIME_DATA,
 };
 use mavlink::{MavHeader, MavlinkVersion};
 use nalgebra::Vector3;
@@ -86,11 +86,15 @@ pub struct Autopilot {
 }
 
 fn deg_e7(v: f64) -> i32 {
-    (v * 1e7).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    (v * 1e7)
+        .round()
+        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
 }
 
 fn mm(v: f64) -> i32 {
-    (v * 1e3).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    (v * 1e3)
+        .round()
+        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
 }
 
 fn cm_s(v: f64) -> i16 {
@@ -98,13 +102,20 @@ fn cm_s(v: f64) -> i16 {
 }
 
 fn cdeg(heading_rad: f64) -> u16 {
-    (heading_rad.to_degrees().rem_euclid(360.0) * 100.0).round().min(35999.0) as u16
+    (heading_rad.to_degrees().rem_euclid(360.0) * 100.0)
+        .round()
+        .min(35999.0) as u16
 }
 
 impl Autopilot {
     /// An autopilot flying `trajectory` with `sensors`, reporting geodetic positions through `frame`; boot
     /// time `start_time_us` is the survey start.
-    pub fn new(trajectory: Trajectory, sensors: SensorModel, frame: LocalFrame, start_time_us: u64) -> Self {
+    pub fn new(
+        trajectory: Trajectory,
+        sensors: SensorModel,
+        frame: LocalFrame,
+        start_time_us: u64,
+    ) -> Self {
         let home = trajectory.state(0.0).position_enu;
         let home_h_m = frame.to_geodetic(&home).h_m;
         Self {
@@ -307,6 +318,7 @@ mod tests {
     use super::*;
     use crate::scenario::Scenario;
     use crate::world::World;
+    use mavlink::Message as _;
 
     fn autopilot() -> Autopilot {
         let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.toml");
@@ -323,20 +335,26 @@ mod tests {
         let t0 = ap.next_time_us();
         let msgs = ap.emit_until(t0 + 10_000_000 - 1);
         assert!(msgs.windows(2).all(|w| w[0].time_us <= w[1].time_us));
-        let count = |name: &str| msgs.iter().filter(|m| m.message.message_name() == name).count();
+        let count = |name: &str| {
+            msgs.iter()
+                .filter(|m| m.message.message_name() == name)
+                .count()
+        };
         assert_eq!(count("HEARTBEAT"), 10);
         assert_eq!(count("SYSTEM_TIME"), 10);
         assert_eq!(count("ATTITUDE_QUATERNION"), 500);
         assert_eq!(count("GLOBAL_POSITION_INT"), 100);
         assert_eq!(count("GPS_RAW_INT"), 50);
         assert_eq!(count("GIMBAL_DEVICE_ATTITUDE_STATUS"), 200);
-        // Round trip through the wire.
+        // MAVLink 2 framing: STX 0xFD, payload length, 10-byte header, payload, CRC (pymavlink decodes these in
+        // tests/python/test_autopilot_pymavlink.py).
         for m in msgs.iter().take(50) {
             let bytes = m.to_bytes();
-            let mut r = mavlink::peek_reader::PeekReader::new(&bytes[..]);
-            let (h, back) = mavlink::read_v2_msg::<MavMessage, _>(&mut r).unwrap();
-            assert_eq!(h, m.header);
-            assert_eq!(back.message_id(), m.message.message_id());
+            assert_eq!(bytes[0], 0xFD);
+            assert_eq!(bytes.len(), 10 + usize::from(bytes[1]) + 2);
+            let id = u32::from(bytes[7]) | u32::from(bytes[8]) << 8 | u32::from(bytes[9]) << 16;
+            assert_eq!(id, m.message.message_id());
+            assert_eq!(u32::from(bytes[5]), m.header.system_id);
         }
         // Paced: nothing more until later.
         assert!(ap.emit_until(t0 + 10_000_000 - 1).is_empty());

@@ -223,7 +223,11 @@ mod tests {
 
     #[test]
     fn inclined_span_matches_brute_force_and_endpoints() {
-        for (l, dh, c) in [(400.0, 60.0, 1500.0), (380.0, -45.0, 900.0), (415.0, 10.0, 3000.0)] {
+        for (l, dh, c) in [
+            (400.0, 60.0, 1500.0),
+            (380.0, -45.0, 900.0),
+            (415.0, 10.0, 3000.0),
+        ] {
             let cat = Catenary::new(l, dh, c).unwrap();
             assert!(cat.z_m(0.0).abs() < 1e-9);
             assert!((cat.z_m(l) - dh).abs() < 1e-9);
@@ -236,7 +240,12 @@ mod tests {
             assert!((s.perp_sag_m - s.sag_m * beta.cos()).abs() < 1e-12);
             // Inclined parabola approximation: sag ≈ L² / (8 c cos β) within 1 %.
             let approx = l * l / (8.0 * c * beta.cos());
-            assert!((s.sag_m - approx).abs() / approx < 0.01, "{} vs {}", s.sag_m, approx);
+            assert!(
+                (s.sag_m - approx).abs() / approx < 0.01,
+                "{} vs {}",
+                s.sag_m,
+                approx
+            );
             // Brute-force perpendicular distance.
             let (ux, uz) = (beta.cos(), beta.sin());
             let mut perp: f64 = 0.0;

@@ -38,7 +38,12 @@ pub fn autopilot(s: &Scenario) -> Result<Autopilot> {
     let world = World::build(s)?;
     let tr = Trajectory::new(&world, &s.flight);
     let sensors = SensorModel::new(&s.sensors, tr.duration_s(), s.seed);
-    Ok(Autopilot::new(tr, sensors, world.frame, s.flight.start_time_us))
+    Ok(Autopilot::new(
+        tr,
+        sensors,
+        world.frame,
+        s.flight.start_time_us,
+    ))
 }
 
 /// Header of the autopilot truth CSV.
@@ -57,7 +62,20 @@ pub fn truth_row(ap: &Autopilot, time_us: u64) -> String {
     let fix = ap.sensors().fix(t).0.mavlink_value();
     format!(
         "{time_us},{:.10},{:.10},{:.4},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{fix}",
-        g.lat_deg, g.lon_deg, g.h_m, q[0], q[1], q[2], q[3], gq[0], gq[1], gq[2], gq[3], v.y, v.x, -v.z
+        g.lat_deg,
+        g.lon_deg,
+        g.h_m,
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        gq[0],
+        gq[1],
+        gq[2],
+        gq[3],
+        v.y,
+        v.x,
+        -v.z
     )
 }
 
@@ -88,7 +106,12 @@ impl fmt::Display for RenderStats {
 pub fn scene(s: &Scenario) -> Result<Scene> {
     let world = World::build(s)?;
     let camera = s.camera.camera_model()?;
-    let covers: Vec<Cover> = s.terrain.covers.iter().filter_map(|c| Cover::from_name(c)).collect();
+    let covers: Vec<Cover> = s
+        .terrain
+        .covers
+        .iter()
+        .filter_map(|c| Cover::from_name(c))
+        .collect();
     Ok(Scene::new(world, camera, &covers, s.seed))
 }
 
@@ -120,7 +143,8 @@ pub fn render_survey(
     let mut render_s = 0.0;
     let mut frames = 0;
     for k in (first..last).step_by(every) {
-        let nominal_us = s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
+        let nominal_us =
+            s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
         let true_us = nominal_us as f64 - sensors.capture_delay_us(k as u64);
         let t_s = (true_us - s.flight.start_time_us as f64) / 1e6;
         let state = tr.state(t_s);
@@ -142,7 +166,13 @@ pub fn render_survey(
         let view = scene.render(&pose, &opts, &vp);
         render_s += r0.elapsed().as_secs_f64();
         let name = format!("frame_{k:05}.png");
-        image::save_buffer(out.join(&name), &view.canvas.rgb, vp.width, vp.height, image::ColorType::Rgb8)?;
+        image::save_buffer(
+            out.join(&name),
+            &view.canvas.rgb,
+            vp.width,
+            vp.height,
+            image::ColorType::Rgb8,
+        )?;
         if masks {
             image::save_buffer(
                 out.join(format!("mask_{k:05}.png")),

@@ -26,8 +26,8 @@ use crate::render::effects::Effects;
 use crate::render::parts::SpacerStyle;
 use crate::render::{CameraPose, RenderOptions, Scene, Viewport};
 use crate::scenario::{
-    CameraSpec, ConductorSpec, FlightSpec, GroundWireSpec, LineSpec, OriginSpec, PhaseSpec, Scenario,
-    SensorSpec, SpanSpec, TerrainSpec, TowerSpec, WindSpec,
+    CameraSpec, ConductorSpec, FlightSpec, GroundWireSpec, LineSpec, OriginSpec, PhaseSpec,
+    Scenario, SensorSpec, SpanSpec, TerrainSpec, TowerSpec, WindSpec,
 };
 use crate::world::World;
 
@@ -51,7 +51,9 @@ impl Split {
     /// Land covers of the split when none are given.
     pub fn default_covers(self) -> Vec<Cover> {
         let names: &[&str] = match self {
-            Split::Train => &["grass", "crops", "forest", "road", "water", "houses", "soil"],
+            Split::Train => &[
+                "grass", "crops", "forest", "road", "water", "houses", "soil",
+            ],
             Split::Test => &["gravel", "snow", "wetland"],
         };
         names.iter().filter_map(|n| Cover::from_name(n)).collect()
@@ -227,7 +229,11 @@ fn random_scenario(rng: &mut ChaCha8Rng, seed: u64, covers: &[Cover]) -> Scenari
         towers.push(TowerSpec {
             id: format!("R{i}"),
             span_m: if i > 0 { span_m } else { 0.0 },
-            turn_deg: if i > 0 { rng.random_range(-8.0..8.0) } else { 0.0 },
+            turn_deg: if i > 0 {
+                rng.random_range(-8.0..8.0)
+            } else {
+                0.0
+            },
             ground_h_m: Some(ground),
             attach_h_m: rng.random_range(20.0..45.0),
         });
@@ -265,7 +271,13 @@ fn random_scenario(rng: &mut ChaCha8Rng, seed: u64, covers: &[Cover]) -> Scenari
     let mut cover_names: Vec<String> = covers.iter().map(|c| c.name().to_string()).collect();
     cover_names.retain(|_| rng.random_bool(0.7));
     if cover_names.is_empty() {
-        cover_names.push(covers.choose(rng).map(|c| c.name()).unwrap_or("grass").into());
+        cover_names.push(
+            covers
+                .choose(rng)
+                .map(|c| c.name())
+                .unwrap_or("grass")
+                .into(),
+        );
     }
     Scenario {
         name: "random".into(),
@@ -321,9 +333,17 @@ fn random_effects(rng: &mut ChaCha8Rng) -> Effects {
             1.0,
             rng.random_range(0.92..1.08),
         ],
-        blur_px: if rng.random_bool(0.3) { rng.random_range(1..=2) } else { 0 },
+        blur_px: if rng.random_bool(0.3) {
+            rng.random_range(1..=2)
+        } else {
+            0
+        },
         noise_sigma: rng.random_range(0.5..6.0),
-        jpeg_quality: if rng.random_bool(0.6) { rng.random_range(50..=95) } else { 0 },
+        jpeg_quality: if rng.random_bool(0.6) {
+            rng.random_range(50..=95)
+        } else {
+            0
+        },
         seed: rng.random(),
     }
 }
@@ -368,7 +388,10 @@ fn random_pose(rng: &mut ChaCha8Rng, world: &World, target: Vector3<f64>) -> Opt
 /// Writes a dataset; returns the number of tiles written and the number of spacer annotations.
 pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
     if cfg.tile < 16 || cfg.tile > 2048 {
-        return Err(DatasetError::Params(format!("tile {} not in 16..2048", cfg.tile)));
+        return Err(DatasetError::Params(format!(
+            "tile {} not in 16..2048",
+            cfg.tile
+        )));
     }
     let covers = if cfg.covers.is_empty() {
         cfg.split.default_covers()
@@ -417,7 +440,9 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
         let world = match World::build(&scenario) {
             Ok(w) => w,
             Err(e) if world_k > 1000 + 10 * written as u64 => {
-                return Err(DatasetError::Params(format!("random worlds keep failing: {e}")));
+                return Err(DatasetError::Params(format!(
+                    "random worlds keep failing: {e}"
+                )));
             }
             Err(_) => continue,
         };
@@ -448,7 +473,11 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
                 let x = rng.random_range(0.0..ph.wire.catenary.span_m);
                 let p = ph.wire.centre_at(x, 0.0);
                 if kind > 0.9 {
-                    p + Vector3::new(rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0), -10.0)
+                    p + Vector3::new(
+                        rng.random_range(-30.0..30.0),
+                        rng.random_range(-30.0..30.0),
+                        -10.0,
+                    )
                 } else {
                     p
                 }
@@ -459,9 +488,14 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
             let Some((px, _)) = scene.project(&pose, &target) else {
                 continue;
             };
-            let off = Vector2::new(rng.random_range(-0.15..1.15), rng.random_range(-0.15..1.15)) * f64::from(t);
-            let x0 = (px.x - off.x).round().clamp(0.0, f64::from(camera.width_px - t)) as i32;
-            let y0 = (px.y - off.y).round().clamp(0.0, f64::from(camera.height_px - t)) as i32;
+            let off = Vector2::new(rng.random_range(-0.15..1.15), rng.random_range(-0.15..1.15))
+                * f64::from(t);
+            let x0 = (px.x - off.x)
+                .round()
+                .clamp(0.0, f64::from(camera.width_px - t)) as i32;
+            let y0 = (px.y - off.y)
+                .round()
+                .clamp(0.0, f64::from(camera.height_px - t)) as i32;
             let vp = Viewport {
                 x0,
                 y0,
@@ -478,18 +512,18 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
             let id = written as u64 + 1;
             let name = format!("{split}_{id:06}.png");
             let img_path = img_dir.join(&name);
-            image::save_buffer(&img_path, &view.canvas.rgb, t, t, image::ColorType::Rgb8)
-                .map_err(|source| DatasetError::Image {
-                    path: img_path.clone(),
-                    source,
-                })?;
-            let mask_path = mask_dir.join(&name);
-            image::save_buffer(&mask_path, &view.canvas.class, t, t, image::ColorType::L8).map_err(
+            image::save_buffer(&img_path, &view.canvas.rgb, t, t, image::ColorType::Rgb8).map_err(
                 |source| DatasetError::Image {
-                    path: mask_path.clone(),
+                    path: img_path.clone(),
                     source,
                 },
             )?;
+            let mask_path = mask_dir.join(&name);
+            image::save_buffer(&mask_path, &view.canvas.class, t, t, image::ColorType::L8)
+                .map_err(|source| DatasetError::Image {
+                    path: mask_path.clone(),
+                    source,
+                })?;
             coco.images.push(CocoImage {
                 id,
                 file_name: format!("images/{name}"),
@@ -499,7 +533,12 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
             });
             let (w, h) = (t as usize, t as usize);
             for s in &view.spacers {
-                let mask: Vec<bool> = view.canvas.instance.iter().map(|i| *i == s.instance_id).collect();
+                let mask: Vec<bool> = view
+                    .canvas
+                    .instance
+                    .iter()
+                    .map(|i| *i == s.instance_id)
+                    .collect();
                 let (mut xmin, mut ymin, mut xmax, mut ymax) = (usize::MAX, usize::MAX, 0, 0);
                 let mut area = 0u64;
                 for y in 0..h {
@@ -532,7 +571,10 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
                         (ymax - ymin + 1) as f64,
                     ],
                     iscrowd: 0,
-                    centre_px: [s.centre_px[0] - f64::from(x0), s.centre_px[1] - f64::from(y0)],
+                    centre_px: [
+                        s.centre_px[0] - f64::from(x0),
+                        s.centre_px[1] - f64::from(y0),
+                    ],
                     visibility: s.visibility,
                     depth_m: s.depth_m,
                 });
@@ -588,13 +630,16 @@ mod tests {
         let (n, ann) = export(&cfg).unwrap();
         assert_eq!(n, 6);
         assert!(ann >= 1, "spacer-biased tiles carry annotations");
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.path().join("instances_train.json")).unwrap())
-                .unwrap();
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("instances_train.json")).unwrap(),
+        )
+        .unwrap();
         assert_eq!(json["images"].as_array().unwrap().len(), 6);
         let img = image::open(dir.path().join("images/train_000001.png")).unwrap();
         assert_eq!((img.width(), img.height()), (64, 64));
-        let mask = image::open(dir.path().join("masks/train_000001.png")).unwrap().to_luma8();
+        let mask = image::open(dir.path().join("masks/train_000001.png"))
+            .unwrap()
+            .to_luma8();
         assert!(mask.pixels().all(|p| p.0[0] <= 2));
     }
 }

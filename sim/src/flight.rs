@@ -31,7 +31,11 @@ impl VehicleState {
     pub fn camera_pose(&self, boresight: &UnitQuaternion<f64>) -> CameraPose {
         CameraPose {
             centre_enu: self.position_enu,
-            world_from_camera: frames::world_from_camera(&self.ned_from_body, &self.body_from_gimbal, boresight),
+            world_from_camera: frames::world_from_camera(
+                &self.ned_from_body,
+                &self.body_from_gimbal,
+                boresight,
+            ),
         }
     }
 }
@@ -57,7 +61,11 @@ impl Trajectory {
         let mut vertices = Vec::with_capacity(n + 2);
         for (i, t) in world.towers.iter().enumerate() {
             let p = t.base_enu + t.crossarm_right * spec.lateral_offset_m;
-            let attach = t.attach_heights_m.iter().map(|(_, h)| *h).fold(0.0, f64::max);
+            let attach = t
+                .attach_heights_m
+                .iter()
+                .map(|(_, h)| *h)
+                .fold(0.0, f64::max);
             let z = t.base_enu.z + attach + spec.height_above_attach_m;
             vertices.push((Vector2::new(p.x, p.y), z));
             let _ = i;
@@ -101,7 +109,11 @@ impl Trajectory {
     /// Piecewise-linear point at station `s` (before corner rounding).
     fn raw(&self, s: f64) -> (Vector2<f64>, f64) {
         let s = s.clamp(0.0, self.length_m());
-        let k = self.stations.partition_point(|x| *x <= s).clamp(1, self.stations.len() - 1) - 1;
+        let k = self
+            .stations
+            .partition_point(|x| *x <= s)
+            .clamp(1, self.stations.len() - 1)
+            - 1;
         let (a, b) = (self.vertices[k], self.vertices[k + 1]);
         let len = (self.stations[k + 1] - self.stations[k]).max(1e-9);
         let t = ((s - self.stations[k]) / len).clamp(0.0, 1.0);
@@ -116,7 +128,8 @@ impl Trajectory {
             let d_out = (self.vertices[k + 1].0 - self.vertices[k].0).normalize();
             let defl = d_in.angle(&d_out);
             let w = (self.spec.turn_radius_m * (defl / 2.0).tan()).min(
-                0.45 * (self.stations[k] - self.stations[k - 1]).min(self.stations[k + 1] - self.stations[k]),
+                0.45 * (self.stations[k] - self.stations[k - 1])
+                    .min(self.stations[k + 1] - self.stations[k]),
             );
             let sv = self.stations[k];
             if defl > 1e-6 && (s - sv).abs() < w {
@@ -139,7 +152,9 @@ impl Trajectory {
         let h = 0.05;
         let (pa, za) = self.point(s - h);
         let (pb, zb) = self.point(s + h);
-        let dir = (pb - pa).try_normalize(1e-12).unwrap_or(Vector2::new(0.0, 1.0));
+        let dir = (pb - pa)
+            .try_normalize(1e-12)
+            .unwrap_or(Vector2::new(0.0, 1.0));
         let moving = s > 0.0 && s < self.length_m();
         let dzds = (zb - za) / (pb - pa).norm().max(1e-9);
         let velocity_enu = if moving {
@@ -153,7 +168,11 @@ impl Trajectory {
         let (pm, _) = self.point(s - 1.0);
         let d_ahead = (pc - p).try_normalize(1e-12).unwrap_or(dir);
         let d_behind = (p - pm).try_normalize(1e-12).unwrap_or(dir);
-        let turn_rate = -(d_behind.x * d_ahead.y - d_behind.y * d_ahead.x).clamp(-1.0, 1.0).asin() * v / 2.0; // rad/s, + right
+        let turn_rate = -(d_behind.x * d_ahead.y - d_behind.y * d_ahead.x)
+            .clamp(-1.0, 1.0)
+            .asin()
+            * v
+            / 2.0; // rad/s, + right
         let roll = (v * turn_rate / 9.81).atan();
         let pitch = if moving { -0.035 } else { 0.0 };
         let ned_from_body = frames::from_roll_pitch_yaw(roll, pitch, heading_rad);
@@ -181,7 +200,8 @@ mod tests {
     use crate::scenario::Scenario;
 
     fn world(name: &str) -> (Scenario, World) {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/{name}.toml"));
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../scenarios/{name}.toml"));
         let s = Scenario::load(&p).unwrap();
         let w = World::build(&s).unwrap();
         (s, w)

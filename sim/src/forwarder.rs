@@ -27,7 +27,11 @@ pub fn run(
 ) -> std::io::Result<ForwarderCounters> {
     let front = UdpSocket::bind(listen)?;
     let back = UdpSocket::bind(SocketAddr::new(
-        if forward.is_ipv4() { [0, 0, 0, 0].into() } else { [0u16; 8].into() },
+        if forward.is_ipv4() {
+            [0, 0, 0, 0].into()
+        } else {
+            [0u16; 8].into()
+        },
         0,
     ))?;
     front.set_nonblocking(true)?;
@@ -92,8 +96,12 @@ mod tests {
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         for i in 0..400u32 {
             tx.send_to(&i.to_le_bytes(), listen).unwrap();
+            if i % 10 == 9 {
+                std::thread::sleep(Duration::from_millis(1));
+            }
         }
-        sink.set_read_timeout(Some(Duration::from_millis(600))).unwrap();
+        sink.set_read_timeout(Some(Duration::from_millis(600)))
+            .unwrap();
         let mut got = 0;
         let mut b = [0u8; 16];
         while sink.recv_from(&mut b).is_ok() {

@@ -41,7 +41,11 @@ pub fn towers_csv(world: &World) -> String {
     let mut s = String::from("tower_id,lat_deg,lon_deg,ground_h_m,attach_heights_m\n");
     for t in &world.towers {
         let g = world.frame.to_geodetic(&t.base_enu);
-        let attach: Vec<String> = t.attach_heights_m.iter().map(|(p, h)| format!("{p}:{h:.3}")).collect();
+        let attach: Vec<String> = t
+            .attach_heights_m
+            .iter()
+            .map(|(p, h)| format!("{p}:{h:.3}"))
+            .collect();
         let _ = writeln!(
             s,
             "{},{:.9},{:.9},{:.4},\"{}\"",
@@ -172,7 +176,10 @@ pub fn write_world(
         source,
     })?;
     write(&dir.join("towers.csv"), &towers_csv(world))?;
-    write(&dir.join("terrain.csv"), &terrain_csv(world, grid_step_m, half_width_m))?;
+    write(
+        &dir.join("terrain.csv"),
+        &terrain_csv(world, grid_step_m, half_width_m),
+    )?;
     let truth = serde_json::to_string_pretty(&truth_json(world, scenario_name)).unwrap_or_default();
     write(&dir.join("truth.json"), &truth)
 }
@@ -190,7 +197,10 @@ mod tests {
         let w = World::build(&s).unwrap();
         let csv = towers_csv(&w);
         let mut lines = csv.lines();
-        assert_eq!(lines.next(), Some("tower_id,lat_deg,lon_deg,ground_h_m,attach_heights_m"));
+        assert_eq!(
+            lines.next(),
+            Some("tower_id,lat_deg,lon_deg,ground_h_m,attach_heights_m")
+        );
         for (line, t) in lines.zip(&w.towers) {
             let f: Vec<&str> = line.splitn(5, ',').collect();
             assert_eq!(f[0], t.id);

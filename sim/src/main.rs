@@ -157,7 +157,9 @@ struct SurveyCli {
 fn survey(a: SurveyCli) -> Result<()> {
     use sagscope_sim::survey::{runner, table};
     let s = runner::load_scenario(&a.scenario, &a.sets, a.seed)?;
-    let out = a.out.unwrap_or_else(|| PathBuf::from("target/survey").join(&s.name));
+    let out = a
+        .out
+        .unwrap_or_else(|| PathBuf::from("target/survey").join(&s.name));
     let opts = runner::SurveyOptions {
         scenario: a.scenario,
         out: out.clone(),
@@ -170,13 +172,21 @@ fn survey(a: SurveyCli) -> Result<()> {
     };
     let o = runner::run_survey(&opts)?;
     println!("\n{}", table::format_table(&o.spans));
-    let expected: usize = sagscope_sim::world::World::build(&s)?.spans.iter().map(|sp| sp.phases.len()).sum();
+    let expected: usize = sagscope_sim::world::World::build(&s)?
+        .spans
+        .iter()
+        .map(|sp| sp.phases.len())
+        .sum();
     let acc = table::accuracy(&o.spans, expected);
     println!(
         "{}: {} of {expected} span-phases measured, mean |error| {:.3} m, max |error| {:.2} %, {} frames in {:.1} s",
         s.name, acc.n_measured, acc.mean_abs_error_m, acc.max_abs_error_pct, o.frames, o.wall_s
     );
-    println!("reports in {} (spans.csv: {})", out.display(), o.spans_csv.display());
+    println!(
+        "reports in {} (spans.csv: {})",
+        out.display(),
+        o.spans_csv.display()
+    );
     Ok(())
 }
 
@@ -197,7 +207,10 @@ fn main() -> Result<()> {
                 s.terrain.corridor_half_width_m,
                 &out,
             )?;
-            eprintln!("wrote towers.csv, terrain.csv, truth.json to {}", out.display());
+            eprintln!(
+                "wrote towers.csv, terrain.csv, truth.json to {}",
+                out.display()
+            );
         }
         Command::Render {
             scenario,
@@ -262,7 +275,9 @@ fn main() -> Result<()> {
                     let target = cli::parse_endpoint(&addr, "udpout")?;
                     let sock = std::net::UdpSocket::bind("0.0.0.0:0")?;
                     Box::new(move |b: &[u8]| {
-                        sock.send_to(b, target).map(|_| ()).context("sending telemetry")
+                        sock.send_to(b, target)
+                            .map(|_| ())
+                            .context("sending telemetry")
                     })
                 }
                 (None, Some(path)) => {

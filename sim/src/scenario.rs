@@ -461,18 +461,62 @@ impl Scenario {
 
     /// Checks every value for finiteness, range and geometric possibility.
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        range("origin.lat_deg", self.origin.lat_deg, -89.0, 89.0, "-89..89")?;
-        range("origin.lon_deg", self.origin.lon_deg, -180.0, 180.0, "-180..180")?;
-        range("origin.h_m", self.origin.h_m, -500.0, 9000.0, "-500..9000 m")?;
+        range(
+            "origin.lat_deg",
+            self.origin.lat_deg,
+            -89.0,
+            89.0,
+            "-89..89",
+        )?;
+        range(
+            "origin.lon_deg",
+            self.origin.lon_deg,
+            -180.0,
+            180.0,
+            "-180..180",
+        )?;
+        range(
+            "origin.h_m",
+            self.origin.h_m,
+            -500.0,
+            9000.0,
+            "-500..9000 m",
+        )?;
         let t = &self.terrain;
-        range("terrain.base_h_m", t.base_h_m, -500.0, 9000.0, "-500..9000 m")?;
+        range(
+            "terrain.base_h_m",
+            t.base_h_m,
+            -500.0,
+            9000.0,
+            "-500..9000 m",
+        )?;
         range("terrain.relief_m", t.relief_m, 0.0, 500.0, "0..500 m")?;
-        range("terrain.relief_wavelength_m", t.relief_wavelength_m, 10.0, 1e5, "10 m..100 km")?;
-        range("terrain.grid_step_m", t.grid_step_m, 1.0, 1000.0, "1..1000 m")?;
-        range("terrain.corridor_half_width_m", t.corridor_half_width_m, 0.0, 5000.0, "0..5000 m")?;
+        range(
+            "terrain.relief_wavelength_m",
+            t.relief_wavelength_m,
+            10.0,
+            1e5,
+            "10 m..100 km",
+        )?;
+        range(
+            "terrain.grid_step_m",
+            t.grid_step_m,
+            1.0,
+            1000.0,
+            "1..1000 m",
+        )?;
+        range(
+            "terrain.corridor_half_width_m",
+            t.corridor_half_width_m,
+            0.0,
+            5000.0,
+            "0..5000 m",
+        )?;
         for c in &t.covers {
             if crate::render::background::Cover::from_name(c).is_none() {
-                return Err(ScenarioError::Geometry(format!("terrain.covers: unknown cover {c:?}")));
+                return Err(ScenarioError::Geometry(format!(
+                    "terrain.covers: unknown cover {c:?}"
+                )));
             }
         }
         let l = &self.line;
@@ -510,8 +554,20 @@ impl Scenario {
             }
         }
         let c = &l.conductor;
-        range("line.conductor.diameter_m", c.diameter_m, 0.003, 0.1, "3..100 mm")?;
-        range("line.conductor.weight_n_per_m", c.weight_n_per_m, 0.5, 100.0, "0.5..100 N/m")?;
+        range(
+            "line.conductor.diameter_m",
+            c.diameter_m,
+            0.003,
+            0.1,
+            "3..100 mm",
+        )?;
+        range(
+            "line.conductor.weight_n_per_m",
+            c.weight_n_per_m,
+            0.5,
+            100.0,
+            "0.5..100 N/m",
+        )?;
         for (i, sp) in l.spans.iter().enumerate() {
             let f = |n: &str| format!("line.spans[{i}].{n}");
             match (sp.sag_m, sp.horizontal_tension_n) {
@@ -536,7 +592,9 @@ impl Scenario {
             range(&f("spacers"), f64::from(sp.spacers), 0.0, 40.0, "0..40")?;
         }
         if l.phases.is_empty() {
-            return Err(ScenarioError::Geometry("line.phases: need at least one phase".into()));
+            return Err(ScenarioError::Geometry(
+                "line.phases: need at least one phase".into(),
+            ));
         }
         for (i, p) in l.phases.iter().enumerate() {
             let f = |n: &str| format!("line.phases[{i}].{n}");
@@ -548,38 +606,138 @@ impl Scenario {
                 });
             }
             if p.name.is_empty() || p.name.contains([':', ';', ',', '"']) {
-                return Err(ScenarioError::Geometry(format!("{}: bad phase name {:?}", f("name"), p.name)));
+                return Err(ScenarioError::Geometry(format!(
+                    "{}: bad phase name {:?}",
+                    f("name"),
+                    p.name
+                )));
             }
             range(&f("lateral_m"), p.lateral_m, -50.0, 50.0, "-50..50 m")?;
-            range(&f("height_offset_m"), p.height_offset_m, -50.0, 50.0, "-50..50 m")?;
-            range(&f("bundle_spacing_m"), p.bundle_spacing_m, 0.1, 1.5, "0.1..1.5 m")?;
+            range(
+                &f("height_offset_m"),
+                p.height_offset_m,
+                -50.0,
+                50.0,
+                "-50..50 m",
+            )?;
+            range(
+                &f("bundle_spacing_m"),
+                p.bundle_spacing_m,
+                0.1,
+                1.5,
+                "0.1..1.5 m",
+            )?;
         }
         for (i, g) in l.ground_wires.iter().enumerate() {
             let f = |n: &str| format!("line.ground_wires[{i}].{n}");
             range(&f("lateral_m"), g.lateral_m, -50.0, 50.0, "-50..50 m")?;
-            range(&f("height_above_attach_m"), g.height_above_attach_m, 0.5, 50.0, "0.5..50 m")?;
+            range(
+                &f("height_above_attach_m"),
+                g.height_above_attach_m,
+                0.5,
+                50.0,
+                "0.5..50 m",
+            )?;
             range(&f("diameter_m"), g.diameter_m, 0.003, 0.1, "3..100 mm")?;
             range(&f("sag_ratio"), g.sag_ratio, 0.1, 2.0, "0.1..2")?;
         }
         let w = &self.wind;
-        range("wind.mean_swing_deg", w.mean_swing_deg, -45.0, 45.0, "-45..45 degrees")?;
-        range("wind.swing_amplitude_deg", w.swing_amplitude_deg, 0.0, 30.0, "0..30 degrees")?;
-        range("wind.swing_period_s", w.swing_period_s, 0.5, 120.0, "0.5..120 s")?;
-        range("wind.spacer_jitter_m", w.spacer_jitter_m, 0.0, 1.0, "0..1 m")?;
+        range(
+            "wind.mean_swing_deg",
+            w.mean_swing_deg,
+            -45.0,
+            45.0,
+            "-45..45 degrees",
+        )?;
+        range(
+            "wind.swing_amplitude_deg",
+            w.swing_amplitude_deg,
+            0.0,
+            30.0,
+            "0..30 degrees",
+        )?;
+        range(
+            "wind.swing_period_s",
+            w.swing_period_s,
+            0.5,
+            120.0,
+            "0.5..120 s",
+        )?;
+        range(
+            "wind.spacer_jitter_m",
+            w.spacer_jitter_m,
+            0.0,
+            1.0,
+            "0..1 m",
+        )?;
         let fl = &self.flight;
-        range("flight.height_above_attach_m", fl.height_above_attach_m, 1.0, 200.0, "1..200 m")?;
-        range("flight.lateral_offset_m", fl.lateral_offset_m, -100.0, 100.0, "-100..100 m")?;
+        range(
+            "flight.height_above_attach_m",
+            fl.height_above_attach_m,
+            1.0,
+            200.0,
+            "1..200 m",
+        )?;
+        range(
+            "flight.lateral_offset_m",
+            fl.lateral_offset_m,
+            -100.0,
+            100.0,
+            "-100..100 m",
+        )?;
         range("flight.speed_m_s", fl.speed_m_s, 0.1, 30.0, "0.1..30 m/s")?;
-        range("flight.gimbal_pitch_deg", fl.gimbal_pitch_deg, -90.0, 0.0, "-90..0 degrees")?;
-        range("flight.gimbal_yaw_deg", fl.gimbal_yaw_deg, -180.0, 180.0, "-180..180 degrees")?;
-        range("flight.frame_rate_hz", fl.frame_rate_hz, 0.01, 60.0, "0.01..60 Hz")?;
+        range(
+            "flight.gimbal_pitch_deg",
+            fl.gimbal_pitch_deg,
+            -90.0,
+            0.0,
+            "-90..0 degrees",
+        )?;
+        range(
+            "flight.gimbal_yaw_deg",
+            fl.gimbal_yaw_deg,
+            -180.0,
+            180.0,
+            "-180..180 degrees",
+        )?;
+        range(
+            "flight.frame_rate_hz",
+            fl.frame_rate_hz,
+            0.01,
+            60.0,
+            "0.01..60 Hz",
+        )?;
         range("flight.lead_in_m", fl.lead_in_m, 0.0, 1000.0, "0..1000 m")?;
-        range("flight.turn_radius_m", fl.turn_radius_m, 1.0, 500.0, "1..500 m")?;
+        range(
+            "flight.turn_radius_m",
+            fl.turn_radius_m,
+            1.0,
+            500.0,
+            "1..500 m",
+        )?;
         let s = &self.sensors;
-        range("sensors.rtk_h_sigma_m", s.rtk_h_sigma_m, 0.0, 10.0, "0..10 m")?;
+        range(
+            "sensors.rtk_h_sigma_m",
+            s.rtk_h_sigma_m,
+            0.0,
+            10.0,
+            "0..10 m",
+        )?;
         range("sensors.rtk_h_ppm", s.rtk_h_ppm, 0.0, 100.0, "0..100 ppm")?;
-        range("sensors.rtk_v_sigma_m", s.rtk_v_sigma_m, 0.0, 10.0, "0..10 m")?;
-        range("sensors.base_distance_m", s.base_distance_m, 0.0, 1e5, "0..100 km")?;
+        range(
+            "sensors.rtk_v_sigma_m",
+            s.rtk_v_sigma_m,
+            0.0,
+            10.0,
+            "0..10 m",
+        )?;
+        range(
+            "sensors.base_distance_m",
+            s.base_distance_m,
+            0.0,
+            1e5,
+            "0..100 km",
+        )?;
         range("sensors.rtk_tau_s", s.rtk_tau_s, 0.0, 1e4, "0..1e4 s")?;
         for (i, o) in s.fix_outages.iter().enumerate() {
             let f = |n: &str| format!("sensors.fix_outages[{i}].{n}");
@@ -587,25 +745,89 @@ impl Scenario {
             range(&f("duration_s"), o.duration_s, 0.0, 1e6, "0..1e6 s")?;
             range(&f("sigma_m"), o.sigma_m, 0.0, 50.0, "0..50 m")?;
             if !matches!(o.fix.as_str(), "float" | "3d") {
-                return Err(ScenarioError::Geometry(format!("{}: {:?} is not float or 3d", f("fix"), o.fix)));
+                return Err(ScenarioError::Geometry(format!(
+                    "{}: {:?} is not float or 3d",
+                    f("fix"),
+                    o.fix
+                )));
             }
         }
-        range("sensors.attitude_sigma_deg", s.attitude_sigma_deg, 0.0, 5.0, "0..5 degrees")?;
-        range("sensors.attitude_bias_deg", s.attitude_bias_deg, 0.0, 5.0, "0..5 degrees")?;
-        range("sensors.attitude_bias_tau_s", s.attitude_bias_tau_s, 1.0, 1e5, "1..1e5 s")?;
-        range("sensors.gimbal_sigma_deg", s.gimbal_sigma_deg, 0.0, 5.0, "0..5 degrees")?;
+        range(
+            "sensors.attitude_sigma_deg",
+            s.attitude_sigma_deg,
+            0.0,
+            5.0,
+            "0..5 degrees",
+        )?;
+        range(
+            "sensors.attitude_bias_deg",
+            s.attitude_bias_deg,
+            0.0,
+            5.0,
+            "0..5 degrees",
+        )?;
+        range(
+            "sensors.attitude_bias_tau_s",
+            s.attitude_bias_tau_s,
+            1.0,
+            1e5,
+            "1..1e5 s",
+        )?;
+        range(
+            "sensors.gimbal_sigma_deg",
+            s.gimbal_sigma_deg,
+            0.0,
+            5.0,
+            "0..5 degrees",
+        )?;
         for (k, b) in s.boresight_deg.iter().enumerate() {
-            range(&format!("sensors.boresight_deg[{k}]"), *b, -5.0, 5.0, "-5..5 degrees")?;
+            range(
+                &format!("sensors.boresight_deg[{k}]"),
+                *b,
+                -5.0,
+                5.0,
+                "-5..5 degrees",
+            )?;
         }
-        range("sensors.time_offset_us", s.time_offset_us, -1e6, 1e6, "-1..1 s")?;
-        range("sensors.time_jitter_us", s.time_jitter_us, 0.0, 1e5, "0..0.1 s")?;
-        range("sensors.geoid_undulation_m", s.geoid_undulation_m, -120.0, 120.0, "-120..120 m")?;
+        range(
+            "sensors.time_offset_us",
+            s.time_offset_us,
+            -1e6,
+            1e6,
+            "-1..1 s",
+        )?;
+        range(
+            "sensors.time_jitter_us",
+            s.time_jitter_us,
+            0.0,
+            1e5,
+            "0..0.1 s",
+        )?;
+        range(
+            "sensors.geoid_undulation_m",
+            s.geoid_undulation_m,
+            -120.0,
+            120.0,
+            "-120..120 m",
+        )?;
         let cam = &self.camera;
         self.camera.camera_model()?;
         range("camera.exposure", cam.exposure, 0.1, 10.0, "0.1..10")?;
         range("camera.noise_sigma", cam.noise_sigma, 0.0, 50.0, "0..50")?;
-        range("camera.blur_px", f64::from(cam.blur_px), 0.0, 8.0, "0..8 px")?;
-        range("camera.jpeg_quality", f64::from(cam.jpeg_quality), 0.0, 100.0, "0..100")?;
+        range(
+            "camera.blur_px",
+            f64::from(cam.blur_px),
+            0.0,
+            8.0,
+            "0..8 px",
+        )?;
+        range(
+            "camera.jpeg_quality",
+            f64::from(cam.jpeg_quality),
+            0.0,
+            100.0,
+            "0..100",
+        )?;
         self.link
             .validate()
             .map_err(|e| ScenarioError::Geometry(format!("link: {e}")))?;
@@ -646,10 +868,16 @@ mod tests {
         s.validate().unwrap();
         let mut nan = s.clone();
         nan.flight.speed_m_s = f64::NAN;
-        assert!(matches!(nan.validate(), Err(ScenarioError::NotFinite { .. })));
+        assert!(matches!(
+            nan.validate(),
+            Err(ScenarioError::NotFinite { .. })
+        ));
         let mut neg = s.clone();
         neg.line.towers[1].span_m = -300.0;
-        assert!(matches!(neg.validate(), Err(ScenarioError::OutOfRange { .. })));
+        assert!(matches!(
+            neg.validate(),
+            Err(ScenarioError::OutOfRange { .. })
+        ));
         s.line.spans[0].sag_m = Some(s.line.towers[1].span_m * 0.4);
         assert!(matches!(s.validate(), Err(ScenarioError::Geometry(_))));
     }

@@ -49,13 +49,19 @@ impl Track {
     fn new(rng: &mut ChaCha8Rng, duration_s: f64, sigma: Vector3<f64>, tau_s: f64) -> Self {
         let n = (duration_s * GRID_HZ).ceil() as usize + 2;
         let dt = 1.0 / GRID_HZ;
-        let phi = if tau_s > 0.0 { (-dt / tau_s).exp() } else { 0.0 };
+        let phi = if tau_s > 0.0 {
+            (-dt / tau_s).exp()
+        } else {
+            0.0
+        };
         let q = (1.0 - phi * phi).sqrt();
         let mut x = Vector3::from_fn(|i, _| sigma[i] * rng.sample::<f64, _>(StandardNormal));
         let mut samples = Vec::with_capacity(n);
         for _ in 0..n {
             samples.push(x);
-            x = Vector3::from_fn(|i, _| phi * x[i] + q * sigma[i] * rng.sample::<f64, _>(StandardNormal));
+            x = Vector3::from_fn(|i, _| {
+                phi * x[i] + q * sigma[i] * rng.sample::<f64, _>(StandardNormal)
+            });
         }
         Self { samples }
     }
@@ -92,9 +98,19 @@ impl SensorModel {
     /// The sensor model over `duration_s` seconds of survey, seeded.
     pub fn new(spec: &SensorSpec, duration_s: f64, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0125);
-        let rtk_unit = Track::new(&mut rng, duration_s + 10.0, Vector3::repeat(1.0), spec.rtk_tau_s);
+        let rtk_unit = Track::new(
+            &mut rng,
+            duration_s + 10.0,
+            Vector3::repeat(1.0),
+            spec.rtk_tau_s,
+        );
         let b = spec.attitude_bias_deg.to_radians();
-        let attitude_bias = Track::new(&mut rng, duration_s + 10.0, Vector3::repeat(b), spec.attitude_bias_tau_s);
+        let attitude_bias = Track::new(
+            &mut rng,
+            duration_s + 10.0,
+            Vector3::repeat(b),
+            spec.attitude_bias_tau_s,
+        );
         let [r, p, y] = spec.boresight_deg.map(f64::to_radians);
         Self {
             spec: spec.clone(),
@@ -109,7 +125,11 @@ impl SensorModel {
     pub fn fix(&self, t_s: f64) -> (FixType, f64, f64) {
         for o in &self.spec.fix_outages {
             if t_s >= o.start_s && t_s < o.start_s + o.duration_s {
-                let fix = if o.fix == "3d" { FixType::Fix3d } else { FixType::RtkFloat };
+                let fix = if o.fix == "3d" {
+                    FixType::Fix3d
+                } else {
+                    FixType::RtkFloat
+                };
                 return (fix, o.sigma_m, o.sigma_m * 1.5);
             }
         }

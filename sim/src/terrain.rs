@@ -26,7 +26,12 @@ pub struct Terrain {
 impl Terrain {
     /// A terrain whose profile passes through `axis` (horizontal position, profile height) vertices and carries
     /// `relief_m` peak-to-peak relief of typical wavelength `wavelength_m`.
-    pub fn new(axis: Vec<(Vector2<f64>, f64)>, relief_m: f64, wavelength_m: f64, seed: u64) -> Self {
+    pub fn new(
+        axis: Vec<(Vector2<f64>, f64)>,
+        relief_m: f64,
+        wavelength_m: f64,
+        seed: u64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e88_a1e5);
         let weights = [0.5, 0.3, 0.2];
         let waves = weights
@@ -91,7 +96,10 @@ mod tests {
 
     #[test]
     fn relief_is_bounded_and_profile_interpolates() {
-        let axis = vec![(Vector2::new(0.0, 0.0), 0.0), (Vector2::new(0.0, 400.0), 40.0)];
+        let axis = vec![
+            (Vector2::new(0.0, 0.0), 0.0),
+            (Vector2::new(0.0, 400.0), 40.0),
+        ];
         let t = Terrain::new(axis.clone(), 22.0, 300.0, 7);
         let flat = Terrain::new(axis, 0.0, 300.0, 7);
         assert!((flat.height_m(0.0, 200.0) - 20.0).abs() < 1e-12);

@@ -237,7 +237,12 @@ impl World {
             let profile = t.ground_h_m.unwrap_or(s.terrain.base_h_m) - s.origin.h_m;
             axis.push((pos, profile));
         }
-        let terrain = Terrain::new(axis.clone(), s.terrain.relief_m, s.terrain.relief_wavelength_m, s.seed);
+        let terrain = Terrain::new(
+            axis.clone(),
+            s.terrain.relief_m,
+            s.terrain.relief_wavelength_m,
+            s.seed,
+        );
         let mut phases_sorted: Vec<_> = line.phases.iter().collect();
         phases_sorted.sort_by(|a, b| a.lateral_m.total_cmp(&b.lateral_m));
         let gw_extra = line
@@ -245,7 +250,11 @@ impl World {
             .iter()
             .map(|g| g.height_above_attach_m)
             .fold(0.0, f64::max);
-        let max_offset = line.phases.iter().map(|p| p.height_offset_m).fold(0.0, f64::max);
+        let max_offset = line
+            .phases
+            .iter()
+            .map(|p| p.height_offset_m)
+            .fold(0.0, f64::max);
         let towers: Vec<Tower> = line
             .towers
             .iter()
@@ -304,10 +313,11 @@ impl World {
                     source,
                 })?;
                 let v = right_of(&u);
-                let offsets: Vec<Vector3<f64>> = bundle_offsets(ph.subconductors, ph.bundle_spacing_m)
-                    .iter()
-                    .map(|o| v * o.x + Vector3::z() * o.y)
-                    .collect();
+                let offsets: Vec<Vector3<f64>> =
+                    bundle_offsets(ph.subconductors, ph.bundle_spacing_m)
+                        .iter()
+                        .map(|o| v * o.x + Vector3::z() * o.y)
+                        .collect();
                 let wire = WireSpan {
                     a_enu: a,
                     b_enu: b,
@@ -317,7 +327,11 @@ impl World {
                     offsets: offsets.clone(),
                     diameter_m: line.conductor.diameter_m,
                 };
-                let n_spacers = if ph.subconductors >= 2 { sp.spacers as usize } else { 0 };
+                let n_spacers = if ph.subconductors >= 2 {
+                    sp.spacers as usize
+                } else {
+                    0
+                };
                 let spacers = spacer_stations(&cat, n_spacers, &mut rng)
                     .into_iter()
                     .enumerate()

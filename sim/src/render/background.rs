@@ -60,7 +60,11 @@ impl Cover {
 
     /// The name of a cover.
     pub fn name(self) -> &'static str {
-        Self::ALL.iter().find(|(_, c)| *c == self).map(|(n, _)| *n).unwrap_or("grass")
+        Self::ALL
+            .iter()
+            .find(|(_, c)| *c == self)
+            .map(|(n, _)| *n)
+            .unwrap_or("grass")
     }
 }
 
@@ -71,7 +75,10 @@ fn noise_table() -> &'static [f32] {
     static TABLE: OnceLock<Vec<f32>> = OnceLock::new();
     TABLE.get_or_init(|| {
         let mut t = vec![0f32; NOISE_N * NOISE_N];
-        for (octave, (period, weight)) in [(32usize, 0.5f32), (8, 0.3), (2, 0.2)].into_iter().enumerate() {
+        for (octave, (period, weight)) in [(32usize, 0.5f32), (8, 0.3), (2, 0.2)]
+            .into_iter()
+            .enumerate()
+        {
             let cells = NOISE_N / period;
             let lattice: Vec<f32> = (0..cells * cells)
                 .map(|i| (hash(i as u64 ^ ((octave as u64) << 40)) & 0xffff) as f32 / 65535.0)
@@ -110,7 +117,10 @@ fn noise(e: f64, n: f64, scale: f64) -> f32 {
     let (x, y) = (e * scale, n * scale);
     let (fx, fy) = (x.floor(), y.floor());
     let (tx, ty) = ((x - fx) as f32, (y - fy) as f32);
-    let (ix, iy) = (fx as i64 as usize & (NOISE_N - 1), fy as i64 as usize & (NOISE_N - 1));
+    let (ix, iy) = (
+        fx as i64 as usize & (NOISE_N - 1),
+        fy as i64 as usize & (NOISE_N - 1),
+    );
     let (jx, jy) = ((ix + 1) & (NOISE_N - 1), (iy + 1) & (NOISE_N - 1));
     let a = t[iy * NOISE_N + ix];
     let b = t[iy * NOISE_N + jx];
@@ -140,7 +150,11 @@ pub struct GroundShader {
 }
 
 fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 fn scale(a: [f32; 3], s: f32) -> [f32; 3] {
@@ -151,7 +165,11 @@ impl GroundShader {
     /// A shader for the given covers (cells cycle through the non-road ones; `road` adds roads crossing the
     /// area around `centre`), seeded.
     pub fn new(covers: &[Cover], centre: Vector2<f64>, seed: u64) -> Self {
-        let mut cells: Vec<Cover> = covers.iter().copied().filter(|c| *c != Cover::Road).collect();
+        let mut cells: Vec<Cover> = covers
+            .iter()
+            .copied()
+            .filter(|c| *c != Cover::Road)
+            .collect();
         if cells.is_empty() {
             cells.push(Cover::Grass);
         }
@@ -201,7 +219,11 @@ impl GroundShader {
         let tint = 0.9 + ((h >> 20) & 0xff) as f32 / 255.0 * 0.2;
         let out = self.cell(cover, e, n, lu, lv, h);
         let g = self.gain;
-        [out[0] * tint * g[0], out[1] * tint * g[1], out[2] * tint * g[2]]
+        [
+            out[0] * tint * g[0],
+            out[1] * tint * g[1],
+            out[2] * tint * g[2],
+        ]
     }
 
     fn road(&self, across: f64, along: f64, half: f64, e: f64, n: f64) -> [f32; 3] {
@@ -219,7 +241,11 @@ impl GroundShader {
             }
         };
         let k = 0.85 + 0.3 * fine;
-        [asphalt[0] * k * g[0], asphalt[1] * k * g[1], asphalt[2] * k * g[2]]
+        [
+            asphalt[0] * k * g[0],
+            asphalt[1] * k * g[1],
+            asphalt[2] * k * g[2],
+        ]
     }
 
     fn cell(&self, cover: Cover, e: f64, n: f64, lu: f64, lv: f64, h: u64) -> [f32; 3] {
@@ -236,17 +262,27 @@ impl GroundShader {
                 let row = ((phase / period).fract() - 0.5).abs() as f32 * 2.0;
                 let plant = [0.3, 0.46, 0.14];
                 let soil = [0.42, 0.33, 0.22];
-                scale(mix(plant, soil, (row * 1.6 - 0.4).clamp(0.0, 1.0)), 0.8 + 0.4 * fine)
+                scale(
+                    mix(plant, soil, (row * 1.6 - 0.4).clamp(0.0, 1.0)),
+                    0.8 + 0.4 * fine,
+                )
             }
             Cover::Forest => {
                 let crowns = noise(e, n, 0.35);
                 let depth = (crowns * 2.2 - 0.6).clamp(0.0, 1.0);
-                scale(mix([0.03, 0.07, 0.03], [0.14, 0.28, 0.1], depth), 0.7 + 0.6 * fine)
+                scale(
+                    mix([0.03, 0.07, 0.03], [0.14, 0.28, 0.1], depth),
+                    0.7 + 0.6 * fine,
+                )
             }
             Cover::Water => {
                 let ripple = noise(e, n, 3.0);
                 let sky = noise(e, n, 0.05);
-                mix([0.06, 0.14, 0.2], [0.3, 0.38, 0.45], 0.3 * ripple + 0.3 * sky)
+                mix(
+                    [0.06, 0.14, 0.2],
+                    [0.3, 0.38, 0.45],
+                    0.3 * ripple + 0.3 * sky,
+                )
             }
             Cover::Houses => {
                 let cm = self.cell_m;
@@ -254,7 +290,12 @@ impl GroundShader {
                 let (cx, cy) = (cm * 0.5, cm * 0.5);
                 let (du, dv) = (lu - cx, lv - cy);
                 if du.abs() < w / 2.0 && dv.abs() < d / 2.0 {
-                    let roofs = [[0.55, 0.2, 0.15], [0.35, 0.35, 0.38], [0.2, 0.25, 0.4], [0.6, 0.55, 0.5]];
+                    let roofs = [
+                        [0.55, 0.2, 0.15],
+                        [0.35, 0.35, 0.38],
+                        [0.2, 0.25, 0.4],
+                        [0.6, 0.55, 0.5],
+                    ];
                     let roof = roofs[((h >> 40) % 4) as usize];
                     // Ridge line and the two slopes lit differently.
                     let k = if dv.abs() < 0.1 {
@@ -359,7 +400,12 @@ pub fn fill_background(
                 nodes[(j + 1) * gw + i + 1],
             ];
             let rgb = if let [Some(a), Some(b), Some(c), Some(d)] = q {
-                let w = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+                let w = [
+                    (1.0 - tx) * (1.0 - ty),
+                    tx * (1.0 - ty),
+                    (1.0 - tx) * ty,
+                    tx * ty,
+                ];
                 let e = a.0 * w[0] + b.0 * w[1] + c.0 * w[2] + d.0 * w[3];
                 let n = a.1 * w[0] + b.1 * w[1] + c.1 * w[2] + d.1 * w[3];
                 let r = a.2 * w[0] + b.2 * w[1] + c.2 * w[2] + d.2 * w[3];

@@ -47,7 +47,12 @@ impl Default for Effects {
 pub fn apply(canvas: &mut Canvas, fx: &Effects) {
     if fx.blur_px > 0 {
         for _ in 0..2 {
-            box_blur(&mut canvas.rgb, canvas.width, canvas.height, fx.blur_px as usize);
+            box_blur(
+                &mut canvas.rgb,
+                canvas.width,
+                canvas.height,
+                fx.blur_px as usize,
+            );
         }
     }
     let lut: Vec<[u8; 256]> = (0..3)
@@ -64,7 +69,10 @@ pub fn apply(canvas: &mut Canvas, fx: &Effects) {
     let (w, x0, y0) = (canvas.width, canvas.x0, canvas.y0);
     for (i, px) in canvas.rgb.chunks_exact_mut(3).enumerate() {
         // Noise keyed on the full-frame pixel position, so a tile matches the frame it was cut from.
-        let (x, y) = ((i % w) as i64 + i64::from(x0), (i / w) as i64 + i64::from(y0));
+        let (x, y) = (
+            (i % w) as i64 + i64::from(x0),
+            (i / w) as i64 + i64::from(y0),
+        );
         let h = if sigma > 0.0 {
             hash(fx.seed ^ ((y as u64) << 32) ^ (x as u64 & 0xffff_ffff))
         } else {
@@ -82,7 +90,9 @@ pub fn apply(canvas: &mut Canvas, fx: &Effects) {
         }
     }
     if fx.jpeg_quality > 0 {
-        if let Some(rgb) = jpeg_round_trip(&canvas.rgb, canvas.width, canvas.height, fx.jpeg_quality) {
+        if let Some(rgb) =
+            jpeg_round_trip(&canvas.rgb, canvas.width, canvas.height, fx.jpeg_quality)
+        {
             canvas.rgb = rgb;
         }
     }
@@ -150,7 +160,12 @@ mod tests {
         assert_eq!(a.rgb, b.rgb);
         let n = a.rgb.len() as f64;
         let mean = a.rgb.iter().map(|v| f64::from(*v)).sum::<f64>() / n;
-        let var = a.rgb.iter().map(|v| (f64::from(*v) - mean).powi(2)).sum::<f64>() / n;
+        let var = a
+            .rgb
+            .iter()
+            .map(|v| (f64::from(*v) - mean).powi(2))
+            .sum::<f64>()
+            / n;
         assert!((mean - 128.0).abs() < 0.6, "{mean}");
         assert!((var.sqrt() - 4.0).abs() < 0.4, "{}", var.sqrt());
     }
@@ -159,7 +174,11 @@ mod tests {
     fn blur_and_jpeg_keep_the_mean() {
         let mut c = Canvas::new(0, 0, 64, 64);
         for (i, v) in c.rgb.iter_mut().enumerate() {
-            *v = if (i / 3 / 64 / 8 + i / 3 % 64 / 8) % 2 == 0 { 200 } else { 40 };
+            *v = if (i / 3 / 64 / 8 + i / 3 % 64 / 8) % 2 == 0 {
+                200
+            } else {
+                40
+            };
         }
         let before: u64 = c.rgb.iter().map(|v| u64::from(*v)).sum();
         apply(
@@ -173,6 +192,9 @@ mod tests {
         );
         let after: u64 = c.rgb.iter().map(|v| u64::from(*v)).sum();
         assert!((before as f64 - after as f64).abs() / (before as f64) < 0.02);
-        assert!(c.rgb.iter().any(|v| *v > 45 && *v < 195), "edges got softened");
+        assert!(
+            c.rgb.iter().any(|v| *v > 45 && *v < 195),
+            "edges got softened"
+        );
     }
 }

@@ -130,7 +130,10 @@ pub fn tower_parts(world: &World, index: usize, seed: u64) -> Vec<Capsule3> {
     let mut out = Vec::new();
     let levels = (top / 6.0).ceil().max(1.0) as usize;
     for l in 0..levels {
-        let (h0, h1) = (top * l as f64 / levels as f64, top * (l + 1) as f64 / levels as f64);
+        let (h0, h1) = (
+            top * l as f64 / levels as f64,
+            top * (l + 1) as f64 / levels as f64,
+        );
         for k in 0..4 {
             let k2 = (k + 1) % 4;
             out.push(Capsule3::new(corner(h0, k), corner(h1, k), 0.09, STEEL));
@@ -167,7 +170,12 @@ pub fn tower_parts(world: &World, index: usize, seed: u64) -> Vec<Capsule3> {
             out.push(Capsule3::new(p, p - up * 0.05, 0.13, GLASS));
             out.push(Capsule3::new(p, p - up * 0.2, 0.03, STEEL));
         }
-        out.push(Capsule3::new(hang, Vector3::new(a.x, a.y, a.z + 0.3), 0.02, STEEL));
+        out.push(Capsule3::new(
+            hang,
+            Vector3::new(a.x, a.y, a.z + 0.3),
+            0.02,
+            STEEL,
+        ));
         // Yoke plate holding the sub-conductors: looks a little like a spacer from above.
         for w in offsets.windows(2) {
             out.push(Capsule3::new(a + w[0], a + w[1], 0.04, STEEL));
@@ -180,7 +188,11 @@ pub fn tower_parts(world: &World, index: usize, seed: u64) -> Vec<Capsule3> {
             for k in 0..14u64 {
                 let hk = hash(h ^ k);
                 let ang = (hk & 0xffff) as f64 / 65535.0 * std::f64::consts::TAU;
-                let dir = Vector3::new(ang.cos(), ang.sin(), ((hk >> 16) & 0xff) as f64 / 255.0 * 0.6 - 0.3);
+                let dir = Vector3::new(
+                    ang.cos(),
+                    ang.sin(),
+                    ((hk >> 16) & 0xff) as f64 / 255.0 * 0.6 - 0.3,
+                );
                 out.push(Capsule3::new(c - dir * 0.45, c + dir * 0.45, 0.06, NEST));
             }
         }
@@ -200,7 +212,12 @@ pub fn damper_parts(world: &World) -> Vec<Capsule3> {
                 let t = w.tangent_at(x);
                 for o in &w.offsets {
                     let hang = c + o - Vector3::z() * 0.08;
-                    out.push(Capsule3::new(hang - t * 0.25, hang + t * 0.25, 0.012, DAMPER));
+                    out.push(Capsule3::new(
+                        hang - t * 0.25,
+                        hang + t * 0.25,
+                        0.012,
+                        DAMPER,
+                    ));
                     for sgn in [-1.0, 1.0] {
                         let e = hang + t * (0.25 * sgn);
                         out.push(Capsule3::new(e - t * 0.07, e + t * 0.07, 0.035, DAMPER));
