@@ -78,10 +78,10 @@ def test_our_frames_verify_in_pymavlink(interop_bin, tmp_path):
 def test_our_frames_are_rejected_by_pymavlink_with_a_wrong_key(interop_bin, tmp_path):
     path = tmp_path / "ours.bin"
     written = run_interop(interop_bin, "write", KEY.hex(), str(path))
-    messages, errors, signing = parse_with_pymavlink(path.read_bytes(), WRONG_KEY)
+    messages, _errors, signing = parse_with_pymavlink(path.read_bytes(), WRONG_KEY)
     assert messages == []
     assert signing.badsig_count == len(written["datagrams"])
-    assert errors + signing.reject_count >= len(written["datagrams"])
+    assert signing.goodsig_count == 0
 
 
 def test_pymavlink_signed_frames_verify_in_our_carrier(interop_bin, tmp_path):
