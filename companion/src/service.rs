@@ -295,7 +295,7 @@ fn handle_worker_event(
                     "solved"
                 ),
             }
-            report.solutions.push(solution);
+            report.solutions.push(*solution);
         }
         WorkerEvent::Failed(message) => {
             tracing::warn!("solve failed: {message}");
@@ -310,7 +310,7 @@ pub trait SolutionSink: Send {
 }
 
 enum WorkerEvent {
-    Solved(SessionSolution),
+    Solved(Box<SessionSolution>),
     Failed(String),
 }
 
@@ -365,7 +365,7 @@ impl SolveWorker {
                 for session in std::mem::take(&mut dirty) {
                     let event =
                         match solve_session(&mut store, session, solver.as_mut(), unix_now_ms()) {
-                            Ok(solution) => WorkerEvent::Solved(solution),
+                            Ok(solution) => WorkerEvent::Solved(Box::new(solution)),
                             Err(e) => WorkerEvent::Failed(e.to_string()),
                         };
                     let _ = out.send(event);

@@ -235,7 +235,9 @@ fn vehicles_and_restarts_keep_separate_sessions() {
     store
         .commit_batch(&[
             packet(a2, 0, PacketContent::Header(header(5))),
+            // Frame 1 re-sent from the spool under the new epoch (same frame id and capture time): one keyframe.
             packet(a2, 1, PacketContent::Keyframe(keyframe(8, 1, 2))),
+            packet(a2, 2, PacketContent::Keyframe(keyframe(8, 2, 2))),
         ])
         .unwrap();
     let sessions = store.sessions().unwrap();
@@ -246,7 +248,7 @@ fn vehicles_and_restarts_keep_separate_sessions() {
     let kb = store.keyframes(b.id).unwrap();
     assert_eq!(
         ka.iter().map(|k| (k.epoch, k.frame_id)).collect::<Vec<_>>(),
-        vec![(7, 1), (8, 1)]
+        vec![(7, 1), (8, 2)]
     );
     assert_eq!(kb.len(), 1);
     assert_eq!(kb[0].detections.len(), 1);

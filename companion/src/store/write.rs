@@ -73,10 +73,10 @@ impl Store {
                     }
                 }
                 PacketContent::Keyframe(keyframe) => {
-                    if put_keyframe(&tx, stream, keyframe)? {
-                        if let Some(session) = stream_session(&tx, stream)? {
-                            updated.insert(session);
-                        }
+                    if put_keyframe(&tx, stream, keyframe)?
+                        && let Some(session) = stream_session(&tx, stream)?
+                    {
+                        updated.insert(session);
                     }
                 }
                 PacketContent::Status(status) => put_status(&tx, stream, packet.seq, status)?,
