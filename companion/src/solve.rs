@@ -376,6 +376,9 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
     }
 }
 
+/// A triangulated track: span, members (frame, detection), position.
+type TrackFit = (usize, Vec<(usize, usize)>, Vector3<f64>);
+
 /// One association → triangulation → adjustment round on `frames` (poses possibly corrected), starting the
 /// adjustment from the reported poses and `init_boresight`.
 #[allow(clippy::too_many_arguments)]
@@ -400,7 +403,7 @@ fn solve_round(
         min_views: cfg.min_views,
         ..AssociationConfig::default()
     };
-    let assoc = associate(&camera, &frames, &input.ledger, &assoc_cfg).map_err(|e| match e {
+    let assoc = associate(&camera, frames, &input.ledger, &assoc_cfg).map_err(|e| match e {
         AssociateError::NoSpans => SolveError::NoSpans {
             towers: input.ledger.towers.len(),
         },
@@ -419,7 +422,7 @@ fn solve_round(
         max_iterations: 10,
         sigma_px: cfg.sigma_centroid_px,
     };
-    let mut tracks: Vec<(usize, Vec<(usize, usize)>, Vector3<f64>)> = Vec::new();
+    let mut tracks: Vec<TrackFit> = Vec::new();
     let mut rejected = 0;
     for t in &assoc.tracks {
         let views: Vec<View> = t

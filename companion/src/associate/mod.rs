@@ -126,6 +126,9 @@ pub enum AssociateError {
     },
 }
 
+/// A merged seed: position, votes, members.
+type MergedSeed = (Vector3<f64>, usize, Vec<(usize, usize)>);
+
 struct Ray {
     key: (usize, usize),
     origin: Vector3<f64>,
@@ -138,7 +141,7 @@ fn closest_approach(a: &Ray, b: &Ray) -> Option<(Vector3<f64>, f64, f64, f64)> {
     let (aa, bb, ab) = (a.dir.dot(&a.dir), b.dir.dot(&b.dir), a.dir.dot(&b.dir));
     let (d, e) = (a.dir.dot(&w), b.dir.dot(&w));
     let den = aa * bb - ab * ab;
-    if !(den > 1e-12) {
+    if den.is_nan() || den <= 1e-12 {
         return None;
     }
     let s = (ab * e - bb * d) / den;
@@ -173,7 +176,7 @@ pub fn associate(
         ("assign_gate_px", cfg.assign_gate_px),
         ("max_plane_offset_m", cfg.max_plane_offset_m),
     ] {
-        if !(v > 0.0 && v.is_finite()) {
+        if v.is_nan() || v <= 0.0 || v.is_infinite() {
             return Err(AssociateError::BadParameter { name });
         }
     }
@@ -337,7 +340,7 @@ pub fn associate(
     // 5. Merge seeds of one spacer: passes flown in different directions see an attitude bias shift their
     //    votes apart, so nearby seeds with no keyframe in common are joined; of two nearby seeds that share
     //    keyframes, the weaker is dropped.
-    let mut merged: Vec<(Vector3<f64>, usize, Vec<(usize, usize)>)> = Vec::new();
+    let mut merged: Vec<MergedSeed> = Vec::new();
     for ((seed, n_votes), m) in seeds.iter().zip(members) {
         if m.is_empty() {
             continue;

@@ -98,7 +98,7 @@ impl ProfileMatrix {
                 row_i[j - fi] = (row_i[j - fi] - d) / row_j[j - fj];
             }
             let d = row_i[i - fi] - dot(&row_i[..i - fi], &row_i[..i - fi]);
-            if !(d > 0.0) || !d.is_finite() {
+            if d.is_nan() || d <= 0.0 || d.is_infinite() {
                 return Err(NotPositiveDefinite { row: i, pivot: d });
             }
             row_i[i - fi] = d.sqrt();

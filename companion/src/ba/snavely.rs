@@ -54,7 +54,7 @@ fn predict(
 ) -> Option<(Vector3<f64>, Vector3<f64>, Vector2<f64>)> {
     let rx = cam.rotation * x;
     let pc = rx + cam.translation;
-    if !(pc.z.abs() > MIN_ABS_DEPTH) {
+    if pc.z.is_nan() || pc.z.abs() <= MIN_ABS_DEPTH {
         return None;
     }
     let p = Vector2::new(-pc.x / pc.z, -pc.y / pc.z);

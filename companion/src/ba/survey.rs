@@ -104,7 +104,7 @@ impl SurveyModel {
             .world_from_camera
             .inverse_transform_vector(&(x - cam.centre_m));
         let p = g.boresight.inverse_transform_vector(&q);
-        if !(p.z > self.min_depth()) || !p.iter().all(|v| v.is_finite()) {
+        if p.z.is_nan() || p.z <= self.min_depth() || !p.iter().all(|v| v.is_finite()) {
             return None;
         }
         let n = Vector2::new(p.x / p.z, p.y / p.z);

@@ -45,7 +45,7 @@ pub fn project_with_jacobian(
     p_world_m: &Vector3<f64>,
 ) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
     let p = pose.to_camera(p_world_m);
-    if !(p.z > MIN_DEPTH_M) || !p.iter().all(|v| v.is_finite()) {
+    if p.z.is_nan() || p.z <= MIN_DEPTH_M || !p.iter().all(|v| v.is_finite()) {
         return None;
     }
     let iz = 1.0 / p.z;

@@ -217,7 +217,7 @@ pub fn triangulate(
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1))
         .ok_or(TriangulateError::TooFewViews { views: 0 })?;
-    if !(worst_err <= gates.max_reprojection_px) {
+    if worst_err.is_nan() || worst_err > gates.max_reprojection_px {
         return Err(TriangulateError::ReprojectionTooLarge {
             view: worst,
             error_px: worst_err,
@@ -274,7 +274,7 @@ fn check_depth(
 ) -> Result<(), TriangulateError> {
     for (i, v) in views.iter().enumerate() {
         let depth_m = v.pose.to_camera(x).z;
-        if !(depth_m >= gates.min_depth_m) {
+        if depth_m.is_nan() || depth_m < gates.min_depth_m {
             return Err(TriangulateError::BehindCamera {
                 view: i,
                 depth_m,
