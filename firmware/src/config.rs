@@ -325,7 +325,11 @@ pub struct OnboardConfig {
 }
 
 fn deg(rpy: [f64; 3]) -> UnitQuaternion<f64> {
-    from_roll_pitch_yaw(rpy[0].to_radians(), rpy[1].to_radians(), rpy[2].to_radians())
+    from_roll_pitch_yaw(
+        rpy[0].to_radians(),
+        rpy[1].to_radians(),
+        rpy[2].to_radians(),
+    )
 }
 
 impl OnboardConfig {
@@ -371,7 +375,8 @@ impl OnboardConfig {
         {
             return Err(invalid("pose.origin", "not a valid WGS84 position"));
         }
-        if !(self.uplink.max_datagrams_per_s.is_finite() && self.uplink.max_datagrams_per_s >= 1.0) {
+        if !(self.uplink.max_datagrams_per_s.is_finite() && self.uplink.max_datagrams_per_s >= 1.0)
+        {
             return Err(invalid("uplink.max_datagrams_per_s", "must be ≥ 1"));
         }
         if self.telemetry.buffer_capacity < 4 {

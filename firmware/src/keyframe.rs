@@ -110,7 +110,11 @@ mod tests {
             }
             let travelled = speed_m_s * 599.0 / 30.0;
             let expected = (travelled / 5.0).floor() as usize + 1;
-            assert!(kept.len().abs_diff(expected) <= 1, "{speed_m_s}: {} vs {expected}", kept.len());
+            assert!(
+                kept.len().abs_diff(expected) <= 1,
+                "{speed_m_s}: {} vs {expected}",
+                kept.len()
+            );
             for w in kept.windows(2) {
                 assert!(w[1] - w[0] >= 5.0 && w[1] - w[0] < 5.0 + speed_m_s / 30.0 + 1e-9);
             }

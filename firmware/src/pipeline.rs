@@ -188,7 +188,10 @@ impl Counters {
     }
 
     fn dropped_frames(&self) -> u64 {
-        get(&self.frames_bad) + get(&self.frames_wrong_size) + get(&self.detect_errors) + get(&self.extract_errors)
+        get(&self.frames_bad)
+            + get(&self.frames_wrong_size)
+            + get(&self.detect_errors)
+            + get(&self.extract_errors)
     }
 }
 
@@ -250,7 +253,9 @@ pub fn run<L: DatagramLink + 'static>(
     };
     if let Some(o) = config.origin() {
         if session.origin.is_some_and(|s| s != o) {
-            tracing::warn!("configured origin differs from the stored session's; using the configured one");
+            tracing::warn!(
+                "configured origin differs from the stored session's; using the configured one"
+            );
         }
         session.origin = Some(o);
     }
@@ -391,7 +396,9 @@ impl MainLoop<'_> {
     }
 
     fn send_session_header(&mut self) {
-        let Some(origin) = self.session.origin else { return };
+        let Some(origin) = self.session.origin else {
+            return;
+        };
         let version = self.detector.model_version();
         let version: String = version.chars().take(24).collect();
         let header = SessionHeader {
@@ -404,7 +411,11 @@ impl MainLoop<'_> {
             model_id: self.detector.model_id(),
             model_version: wire_string(&version).unwrap_or_default(),
         };
-        if self.up_tx.send(ToUplink::SessionHeader(Box::new(header))).is_ok() {
+        if self
+            .up_tx
+            .send(ToUplink::SessionHeader(Box::new(header)))
+            .is_ok()
+        {
             self.header_sent = true;
         }
         self.persist();
@@ -444,7 +455,12 @@ impl MainLoop<'_> {
         );
         match found {
             Ok(g) => {
-                tracing::info!(lat = g.lat_deg, lon = g.lon_deg, h = g.h_m, "session origin from first good fix");
+                tracing::info!(
+                    lat = g.lat_deg,
+                    lon = g.lon_deg,
+                    h = g.h_m,
+                    "session origin from first good fix"
+                );
                 self.session.origin = Some(g);
                 self.local = Some(LocalFrame::new(g));
                 self.send_session_header();
@@ -458,7 +474,8 @@ impl MainLoop<'_> {
         if !self.ensure_origin(capture_time_us) {
             // Report why with the same rules (no origin means no good fix yet).
             let pose_cfg = self.config.pose_config();
-            let t = autopilot_time_us(capture_time_us, &pose_cfg).ok_or(PoseUnavailable::BeforeBoot)?;
+            let t =
+                autopilot_time_us(capture_time_us, &pose_cfg).ok_or(PoseUnavailable::BeforeBoot)?;
             return Err(self
                 .telemetry
                 .with_buffer(|b| vehicle_geodetic_at(b, t, &pose_cfg).err())
@@ -481,7 +498,10 @@ impl MainLoop<'_> {
         let camera = self.config.camera_model();
         if !frame.image.is_consistent() {
             add(&c.frames_bad, 1);
-            tracing::warn!(index = frame.index, "frame buffer does not match its size; dropped");
+            tracing::warn!(
+                index = frame.index,
+                "frame buffer does not match its size; dropped"
+            );
             return;
         }
         if frame.image.width_px != camera.width_px || frame.image.height_px != camera.height_px {
@@ -557,7 +577,12 @@ impl MainLoop<'_> {
             if s.has_conductor_support {
                 flags |= DETECTION_FLAG_CONDUCTOR_SUPPORT;
             }
-            match Detection::from_domain(&s.centroid_px, s.score.clamp(0.0, 1.0), s.mask_area_px, flags) {
+            match Detection::from_domain(
+                &s.centroid_px,
+                s.score.clamp(0.0, 1.0),
+                s.mask_area_px,
+                flags,
+            ) {
                 Ok(d) => {
                     add(&c.detections_border, u64::from(s.in_border));
                     detections.push(d);
@@ -568,7 +593,8 @@ impl MainLoop<'_> {
         let seq64 = u64::from(self.frame_seq_base) + frame.index;
         let frame_seq = u32::try_from(seq64).unwrap_or(u32::MAX);
         let capture_time_us = pose.map(|p| p.time_us).unwrap_or_else(|| {
-            autopilot_time_us(frame.capture_time_us, &self.config.pose_config()).unwrap_or(frame.capture_time_us)
+            autopilot_time_us(frame.capture_time_us, &self.config.pose_config())
+                .unwrap_or(frame.capture_time_us)
         });
         let keyframe = match Keyframe::new(frame_seq, capture_time_us, wire_pose, &detections) {
             Ok(k) => k,
@@ -630,7 +656,8 @@ fn uplink_loop<L: DatagramLink>(
                 Err(TryRecvError::Empty) => break,
                 Err(TryRecvError::Disconnected) => {
                     if drain_deadline.is_none() {
-                        drain_deadline = Some(Instant::now() + Duration::from_millis(cfg.drain_timeout_ms));
+                        drain_deadline =
+                            Some(Instant::now() + Duration::from_millis(cfg.drain_timeout_ms));
                     }
                     break;
                 }
@@ -655,7 +682,9 @@ fn uplink_loop<L: DatagramLink>(
             };
             last_frames = frames;
             last_status_us = Some(now);
-            let telemetry_ok = telemetry.silence().is_some_and(|s| s < Duration::from_secs(1));
+            let telemetry_ok = telemetry
+                .silence()
+                .is_some_and(|s| s < Duration::from_secs(1));
             let mut flags = 0u8;
             if telemetry_ok {
                 flags |= STATUS_FLAG_TELEMETRY_OK;

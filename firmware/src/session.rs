@@ -42,7 +42,11 @@ impl SessionFile {
         }
         let session_id = f[0].parse().ok()?;
         let next_frame_seq = f[4].parse().ok()?;
-        let origin = match (f[1].parse::<f64>(), f[2].parse::<f64>(), f[3].parse::<f64>()) {
+        let origin = match (
+            f[1].parse::<f64>(),
+            f[2].parse::<f64>(),
+            f[3].parse::<f64>(),
+        ) {
             (Ok(lat), Ok(lon), Ok(h)) => Geodetic::new(lat, lon, h),
             _ => None,
         };

@@ -68,7 +68,10 @@ fn config(weighting: CentroidWeighting) -> ExtractConfig {
 #[test]
 fn sub_pixel_centres_of_discs() {
     let mut worst = [0.0f64; 2];
-    for (k, weighting) in [CentroidWeighting::Probability, CentroidWeighting::Area].into_iter().enumerate() {
+    for (k, weighting) in [CentroidWeighting::Probability, CentroidWeighting::Area]
+        .into_iter()
+        .enumerate()
+    {
         for n in 0..12 {
             let cx = 100.0 + 0.37 * f64::from(n);
             let cy = 80.0 + 0.23 * f64::from(n);
@@ -122,7 +125,10 @@ fn touching_instances_are_split_with_accurate_centres() {
     assert_eq!(dets.len(), 2, "{stats:?}");
     let mut xs: Vec<f64> = dets.iter().map(|d| d.centroid_px.x).collect();
     xs.sort_by(f64::total_cmp);
-    assert!((xs[0] - a.x).abs() < 0.8 && (xs[1] - b.x).abs() < 0.8, "{xs:?}");
+    assert!(
+        (xs[0] - a.x).abs() < 0.8 && (xs[1] - b.x).abs() < 0.8,
+        "{xs:?}"
+    );
     assert!(dets.iter().all(|d| d.split));
     // Without the split the merged centre lies between them: a bad feature point.
     let mut ex = SpacerExtractor::new(ExtractConfig {

@@ -4,8 +4,8 @@
 //! trajectory at its capture time and the detector's centroid.
 
 use mavlink::dialects::common::{
-    ATTITUDE_QUATERNION_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA,
-    GimbalDeviceFlags, GpsFixType, MavMessage,
+    ATTITUDE_QUATERNION_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA, GLOBAL_POSITION_INT_DATA,
+    GPS_RAW_INT_DATA, GimbalDeviceFlags, GpsFixType, MavMessage,
 };
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use sagscope_firmware::config::OnboardConfig;
@@ -106,12 +106,14 @@ fn feed_telemetry(tel: &SharedTelemetry, until_s: f64) {
             ..Default::default()
         }))
         .unwrap();
-        tel.ingest(&MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(GIMBAL_DEVICE_ATTITUDE_STATUS_DATA {
-            time_boot_ms: t_ms,
-            q: quat_to_mavlink(&gimbal()),
-            flags: GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
-            ..Default::default()
-        }))
+        tel.ingest(&MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(
+            GIMBAL_DEVICE_ATTITUDE_STATUS_DATA {
+                time_boot_ms: t_ms,
+                q: quat_to_mavlink(&gimbal()),
+                flags: GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
+                ..Default::default()
+            },
+        ))
         .unwrap();
         if t_ms % 200 == 0 {
             tel.ingest(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
@@ -229,7 +231,11 @@ fn keyframes_arrive_once_with_analytic_poses() {
         .collect();
     assert_eq!(keyframes.len() as u64, kf, "each keyframe exactly once");
     let first_t_s = 1.0;
-    let expected_r = world_from_camera(&UnitQuaternion::identity(), &gimbal(), &UnitQuaternion::identity());
+    let expected_r = world_from_camera(
+        &UnitQuaternion::identity(),
+        &gimbal(),
+        &UnitQuaternion::identity(),
+    );
     for k in keyframes {
         let pose = k.pose.expect("posed");
         let t_s = k.capture_time_us as f64 * 1e-6;

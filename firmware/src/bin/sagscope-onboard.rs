@@ -18,7 +18,10 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 #[derive(Parser, Debug)]
-#[command(name = "sagscope-onboard", about = "Onboard spacer detection and uplink")]
+#[command(
+    name = "sagscope-onboard",
+    about = "Onboard spacer detection and uplink"
+)]
 struct Args {
     /// Autopilot telemetry: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.
     #[arg(long)]
@@ -91,7 +94,12 @@ fn main() -> Result<()> {
         config.telemetry.system_id,
         config.telemetry.component_id,
     )?;
-    let carrier = CarrierConfig::signed(config.telemetry.system_id, config.telemetry.component_id, key, 1);
+    let carrier = CarrierConfig::signed(
+        config.telemetry.system_id,
+        config.telemetry.component_id,
+        key,
+        1,
+    );
     let link = MavlinkLink::open(&args.uplink, carrier)?;
     let io = PipelineIo {
         frames,

@@ -152,7 +152,10 @@ mod tests {
         let text = "file,capture_time_us\na.png,100\nb.png,notanumber\n\n../x.png,5\nc.jpg,300\n";
         let mut s = DirSource::from_index_text(PathBuf::from("/nonexistent"), text).unwrap();
         // a.png does not exist: a read error, not a panic.
-        assert!(matches!(s.next_frame(), Some(Err(SourceError::Read { .. }))));
+        assert!(matches!(
+            s.next_frame(),
+            Some(Err(SourceError::Read { .. }))
+        ));
         assert!(matches!(
             s.next_frame(),
             Some(Err(SourceError::BadIndexLine { line: 3, .. }))
@@ -161,7 +164,10 @@ mod tests {
             s.next_frame(),
             Some(Err(SourceError::BadIndexLine { line: 5, .. }))
         ));
-        assert!(matches!(s.next_frame(), Some(Err(SourceError::Read { .. }))));
+        assert!(matches!(
+            s.next_frame(),
+            Some(Err(SourceError::Read { .. }))
+        ));
         assert!(s.next_frame().is_none());
         assert!(DirSource::from_index_text(PathBuf::new(), "name,time\n").is_err());
     }

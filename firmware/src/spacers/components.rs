@@ -196,7 +196,8 @@ pub fn split_component(cells: &[u32], width: usize, config: &SplitConfig) -> Vec
         }
     }
     let max_d = cells.iter().map(|&c| dist[local(c)]).max().unwrap_or(0);
-    let threshold = ((config.core_fraction.clamp(0.05, 0.95) * f64::from(max_d)).ceil() as u32).max(1);
+    let threshold =
+        ((config.core_fraction.clamp(0.05, 0.95) * f64::from(max_d)).ceil() as u32).max(1);
 
     // Cores: 8-connected components of {d >= threshold} in the local box.
     let mut core_id = vec![0u32; bw * bh];

@@ -246,6 +246,10 @@ fn centroid(
     let s = f64::from(seg.stride);
     let half = (s - 1.0) / 2.0;
     let n = cells.len().max(1) as f64;
-    let (cx, cy) = if sw > 0.0 { (sx / sw, sy / sw) } else { (0.0, 0.0) };
+    let (cx, cy) = if sw > 0.0 {
+        (sx / sw, sy / sw)
+    } else {
+        (0.0, 0.0)
+    };
     (Vector2::new(s * cx + half, s * cy + half), sp / n)
 }

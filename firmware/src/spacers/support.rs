@@ -34,7 +34,8 @@ pub fn conductor_pixels_within(
         let row = i as usize * w;
         for j in j0..=j1 {
             let dx = s * f64::from(j) + half - centre_px.x;
-            if dx * dx + dy * dy <= r2 && seg.classes.get(row + j as usize) == Some(&CLASS_CONDUCTOR)
+            if dx * dx + dy * dy <= r2
+                && seg.classes.get(row + j as usize) == Some(&CLASS_CONDUCTOR)
             {
                 count += 1;
             }
@@ -48,7 +49,10 @@ pub fn conductor_pixels_within(
 pub fn in_border(px: &Vector2<f64>, width_px: u32, height_px: u32, fraction: f64) -> bool {
     let w = f64::from(width_px);
     let h = f64::from(height_px);
-    px.x < w * fraction || px.x > w * (1.0 - fraction) || px.y < h * fraction || px.y > h * (1.0 - fraction)
+    px.x < w * fraction
+        || px.x > w * (1.0 - fraction)
+        || px.y < h * fraction
+        || px.y > h * (1.0 - fraction)
 }
 
 #[cfg(test)]
@@ -82,10 +86,19 @@ mod tests {
         let n = conductor_pixels_within(&seg, &Vector2::new(20.5, 10.5), 4.1);
         assert_eq!(n, 5 * 4);
         // Far from the line: nothing.
-        assert_eq!(conductor_pixels_within(&seg, &Vector2::new(20.5, 0.5), 4.0), 0);
-        assert_eq!(conductor_pixels_within(&seg, &Vector2::new(f64::NAN, 0.5), 4.0), 0);
+        assert_eq!(
+            conductor_pixels_within(&seg, &Vector2::new(20.5, 0.5), 4.0),
+            0
+        );
+        assert_eq!(
+            conductor_pixels_within(&seg, &Vector2::new(f64::NAN, 0.5), 4.0),
+            0
+        );
         // A centre outside the grid with a radius reaching in.
-        assert_eq!(conductor_pixels_within(&seg, &Vector2::new(-3.5, 10.5), 4.1), 4);
+        assert_eq!(
+            conductor_pixels_within(&seg, &Vector2::new(-3.5, 10.5), 4.1),
+            4
+        );
     }
 
     #[test]

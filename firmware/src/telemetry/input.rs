@@ -170,13 +170,16 @@ pub enum TelemetryInputError {
 }
 
 fn open(address: &str) -> Result<mavlink::Connection<MavMessage>, TelemetryInputError> {
-    let parsed =
-        ConnectionAddress::parse_address(address).map_err(|source| TelemetryInputError::Address {
+    let parsed = ConnectionAddress::parse_address(address).map_err(|source| {
+        TelemetryInputError::Address {
             address: address.to_string(),
             source,
-        })?;
+        }
+    })?;
     let parsed = match parsed {
-        ConnectionAddress::Udp(udp) => ConnectionAddress::Udp(udp.read_timeout(Duration::from_millis(50))),
+        ConnectionAddress::Udp(udp) => {
+            ConnectionAddress::Udp(udp.read_timeout(Duration::from_millis(50)))
+        }
         other => other,
     };
     let mut conn = parsed
@@ -206,7 +209,15 @@ pub fn spawn_mavlink_reader(
     std::thread::Builder::new()
         .name("telemetry".into())
         .spawn(move || {
-            reader_loop(conn, &address, is_serial, &shared, &shutdown, system_id, component_id)
+            reader_loop(
+                conn,
+                &address,
+                is_serial,
+                &shared,
+                &shutdown,
+                system_id,
+                component_id,
+            )
         })
         .map_err(|source| TelemetryInputError::Open {
             address: "thread".into(),
@@ -243,13 +254,20 @@ fn reader_loop(
             let _ = conn.send(&header, &hb);
             last_heartbeat = Some(Instant::now());
         }
-        let received = if is_serial { conn.try_recv() } else { conn.recv() };
+        let received = if is_serial {
+            conn.try_recv()
+        } else {
+            conn.recv()
+        };
         match received {
             Ok((_, msg)) => {
                 let _ = shared.ingest(&msg);
             }
             Err(MessageReadError::Io(e))
-                if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) =>
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
             {
                 if is_serial {
                     std::thread::sleep(Duration::from_millis(2));

@@ -173,18 +173,28 @@ fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, f: f64) -> UnitQuater
 }
 
 /// The fix that applies at `t_us`: the newest at or before it, else the first after it.
-fn fix_at(buffer: &TelemetryBuffer, t_us: u64, config: &PoseConfig) -> Result<FixSample, PoseUnavailable> {
+fn fix_at(
+    buffer: &TelemetryBuffer,
+    t_us: u64,
+    config: &PoseConfig,
+) -> Result<FixSample, PoseUnavailable> {
     let fix = match buffer.fixes.bracket(t_us) {
         (Some(a), _) => *a,
         (None, Some(b)) => *b,
-        (None, None) => return Err(PoseUnavailable::NoSamples { stream: Stream::Fix }),
+        (None, None) => {
+            return Err(PoseUnavailable::NoSamples {
+                stream: Stream::Fix,
+            });
+        }
     };
     let age_us = fix.time_us.abs_diff(t_us);
     if age_us > config.max_fix_age_us {
         return Err(PoseUnavailable::StaleFix { age_us });
     }
     if fix.fix_type < config.min_fix_type {
-        return Err(PoseUnavailable::PoorFix { fix_type: fix.fix_type });
+        return Err(PoseUnavailable::PoorFix {
+            fix_type: fix.fix_type,
+        });
     }
     Ok(fix)
 }
@@ -207,8 +217,16 @@ pub fn vehicle_geodetic_at(
     config: &PoseConfig,
 ) -> Result<Geodetic, PoseUnavailable> {
     let fix = fix_at(buffer, t_us, config)?;
-    let (a, b, f) = bracket(&buffer.positions, t_us, Stream::Position, config.max_bracket_span_us)?;
-    let (ga, gb) = (ellipsoidal(&a, Some(&fix), config), ellipsoidal(&b, Some(&fix), config));
+    let (a, b, f) = bracket(
+        &buffer.positions,
+        t_us,
+        Stream::Position,
+        config.max_bracket_span_us,
+    )?;
+    let (ga, gb) = (
+        ellipsoidal(&a, Some(&fix), config),
+        ellipsoidal(&b, Some(&fix), config),
+    );
     Ok(Geodetic {
         lat_deg: ga.lat_deg + f * (gb.lat_deg - ga.lat_deg),
         lon_deg: ga.lon_deg + f * (gb.lon_deg - ga.lon_deg),
@@ -230,7 +248,9 @@ pub fn camera_pose_at(
     let (aa, ab, af) = bracket(&buffer.attitudes, t_us, Stream::Attitude, span)?;
     let ned_from_body = slerp(&aa.ned_from_body, &ab.ned_from_body, af);
     let body_from_gimbal = if buffer.gimbals.is_empty() && config.fixed_body_from_gimbal.is_some() {
-        config.fixed_body_from_gimbal.unwrap_or_else(UnitQuaternion::identity)
+        config
+            .fixed_body_from_gimbal
+            .unwrap_or_else(UnitQuaternion::identity)
     } else {
         let (ga, gb, gf) = bracket(&buffer.gimbals, t_us, Stream::Gimbal, span)?;
         let q = slerp(&ga.q, &gb.q, gf);

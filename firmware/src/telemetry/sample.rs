@@ -147,13 +147,22 @@ pub fn decode(msg: &MavMessage) -> Result<Sample, SampleError> {
             }))
         }
         MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(m) => {
-            let q = quat_from_mavlink(m.q).ok_or_else(|| invalid("GIMBAL_DEVICE_ATTITUDE_STATUS", "q"))?;
-            let earth = m.flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME)
-                && !m.flags.contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME);
+            let q = quat_from_mavlink(m.q)
+                .ok_or_else(|| invalid("GIMBAL_DEVICE_ATTITUDE_STATUS", "q"))?;
+            let earth = m
+                .flags
+                .contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME)
+                && !m
+                    .flags
+                    .contains(GimbalDeviceFlags::GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME);
             Ok(Sample::Gimbal(GimbalSample {
                 time_us: u64::from(m.time_boot_ms) * 1000,
                 q,
-                frame: if earth { GimbalFrame::Earth } else { GimbalFrame::Vehicle },
+                frame: if earth {
+                    GimbalFrame::Earth
+                } else {
+                    GimbalFrame::Vehicle
+                },
             }))
         }
         MavMessage::GPS_RAW_INT(m) => {
@@ -188,7 +197,9 @@ pub fn fix_type_number(fix: GpsFixType) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::common::{ATTITUDE_QUATERNION_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA};
+    use mavlink::dialects::common::{
+        ATTITUDE_QUATERNION_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA,
+    };
 
     #[test]
     fn nan_quaternion_is_rejected() {

@@ -67,9 +67,9 @@ impl MavlinkLink {
                 }
             }
             "serial" => {
-                let (device, baud) = rest
-                    .rsplit_once(':')
-                    .ok_or_else(|| LinkError::Other(format!("serial address needs :BAUD: {address:?}")))?;
+                let (device, baud) = rest.rsplit_once(':').ok_or_else(|| {
+                    LinkError::Other(format!("serial address needs :BAUD: {address:?}"))
+                })?;
                 let baud: u32 = baud
                     .parse()
                     .map_err(|_| LinkError::Other(format!("bad baud rate {baud:?}")))?;
@@ -79,7 +79,11 @@ impl MavlinkLink {
                     .map_err(|e| LinkError::Other(format!("serial {device}: {e}")))?;
                 Transport::Serial(port)
             }
-            _ => return Err(LinkError::Other(format!("unknown link scheme in {address:?}"))),
+            _ => {
+                return Err(LinkError::Other(format!(
+                    "unknown link scheme in {address:?}"
+                )));
+            }
         };
         Ok(Self {
             carrier: Carrier::new(carrier),
@@ -155,7 +159,9 @@ impl DatagramLink for MavlinkLink {
                 last_peer,
             } => {
                 let Some(peer) = fixed_peer.or(*last_peer) else {
-                    return Err(LinkError::Other("udpin link has not heard from the ground yet".into()));
+                    return Err(LinkError::Other(
+                        "udpin link has not heard from the ground yet".into(),
+                    ));
                 };
                 match socket.send_to(&frame, peer) {
                     Ok(_) => Ok(()),

@@ -222,7 +222,8 @@ impl<L: DatagramLink> Uplink<L> {
                             .keys()
                             .copied()
                             .filter(|&seq| {
-                                seq < ack.next_expected || ack.received.iter().any(|r| r.contains(seq))
+                                seq < ack.next_expected
+                                    || ack.received.iter().any(|r| r.contains(seq))
                             })
                             .collect();
                         for seq in acked {
@@ -248,7 +249,9 @@ impl<L: DatagramLink> Uplink<L> {
 
     fn admit(&mut self) {
         while self.in_flight.len() < IN_FLIGHT {
-            let Some(&id) = self.waiting.front() else { break };
+            let Some(&id) = self.waiting.front() else {
+                break;
+            };
             self.waiting.pop_front();
             let Some(bytes) = self.spool.get(id).map(<[u8]>::to_vec) else {
                 // Dropped from a full spool meanwhile.
@@ -282,7 +285,9 @@ impl<L: DatagramLink> Uplink<L> {
         self.last_refill_us = Some(now_us);
         let mut sent = 0;
         while self.tokens >= 1.0 {
-            let Some(datagram) = self.sender.poll_transmit(now_us) else { break };
+            let Some(datagram) = self.sender.poll_transmit(now_us) else {
+                break;
+            };
             self.tokens -= 1.0;
             match self.link.send(&datagram) {
                 Ok(()) => {

@@ -125,9 +125,17 @@ fn parse_records(bytes: &[u8]) -> (Vec<(u8, u64, &[u8])>, usize) {
     let mut out = Vec::new();
     let mut pos = 0usize;
     while bytes.len() - pos >= RECORD_HEADER {
-        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]]) as usize;
-        let crc = u32::from_le_bytes([bytes[pos + 4], bytes[pos + 5], bytes[pos + 6], bytes[pos + 7]]);
-        if !(BODY_HEADER..=BODY_HEADER + MAX_RECORD_PAYLOAD).contains(&len) || bytes.len() - pos - RECORD_HEADER < len {
+        let len = u32::from_le_bytes([bytes[pos], bytes[pos + 1], bytes[pos + 2], bytes[pos + 3]])
+            as usize;
+        let crc = u32::from_le_bytes([
+            bytes[pos + 4],
+            bytes[pos + 5],
+            bytes[pos + 6],
+            bytes[pos + 7],
+        ]);
+        if !(BODY_HEADER..=BODY_HEADER + MAX_RECORD_PAYLOAD).contains(&len)
+            || bytes.len() - pos - RECORD_HEADER < len
+        {
             break;
         }
         let body = &bytes[pos + RECORD_HEADER..pos + RECORD_HEADER + len];
@@ -153,7 +161,8 @@ impl Spool {
             .and_then(|t| t.trim().parse().ok())
             .unwrap_or(0);
         let epoch = previous.wrapping_add(1);
-        write_atomically(&dir, "epoch", format!("{epoch}\n").as_bytes()).map_err(io_err(&epoch_path))?;
+        write_atomically(&dir, "epoch", format!("{epoch}\n").as_bytes())
+            .map_err(io_err(&epoch_path))?;
 
         let path = dir.join("journal.bin");
         let mut bytes = Vec::new();
@@ -184,7 +193,10 @@ impl Spool {
             }
         }
         if stats.truncated_tail_bytes > 0 {
-            tracing::warn!(bytes = stats.truncated_tail_bytes, "spool journal had a torn tail; cut off");
+            tracing::warn!(
+                bytes = stats.truncated_tail_bytes,
+                "spool journal had a torn tail; cut off"
+            );
         }
         stats.replayed_pending = pending.len() as u64;
         let pending_bytes = pending.values().map(|v: &Vec<u8>| v.len() as u64).sum();
@@ -237,7 +249,9 @@ impl Spool {
         self.next_id += 1;
         let payload = &payload[..payload.len().min(MAX_RECORD_PAYLOAD)];
         while self.pending_bytes + payload.len() as u64 > self.config.max_bytes {
-            let Some((&old, _)) = self.pending.iter().next() else { break };
+            let Some((&old, _)) = self.pending.iter().next() else {
+                break;
+            };
             self.forget(old);
             self.stats.dropped_full += 1;
             tracing::warn!(id = old, "spool full: oldest pending message dropped");
@@ -412,6 +426,11 @@ mod tests {
             s.ack(id);
         }
         assert!(s.stats().compactions >= 2);
-        assert!(std::fs::metadata(dir.path().join("journal.bin")).unwrap().len() < 300);
+        assert!(
+            std::fs::metadata(dir.path().join("journal.bin"))
+                .unwrap()
+                .len()
+                < 300
+        );
     }
 }
