@@ -45,12 +45,12 @@ impl FixType {
     }
 }
 
-/// Bit flags of a detection (as sent by the onboard).
+/// Bit flags of a detection: the wire's bits, passed through unchanged from the keyframe packets.
 pub mod detection_flags {
     /// The centroid lies in the 10 % image border (worst lens distortion).
-    pub const BORDER: u8 = 1 << 0;
-    /// The mask touches the image edge (centroid biased).
-    pub const TRUNCATED: u8 = 1 << 1;
+    pub const BORDER: u8 = sagscope_protocol::packets::DETECTION_FLAG_BORDER;
+    /// At least n conductor pixels lie within radius R of the centroid (the onboard filter's support test).
+    pub const CONDUCTOR_SUPPORT: u8 = sagscope_protocol::packets::DETECTION_FLAG_CONDUCTOR_SUPPORT;
 }
 
 /// One spacer detection in one keyframe.
