@@ -1,17 +1,17 @@
 //! sagscope companion.
 
-pub mod store;
-pub mod ingest;
-pub mod service;
-pub mod config;
-pub mod replay;
 pub mod associate;
 pub mod ba;
 pub mod bal;
+pub mod config;
 pub mod geometry;
+pub mod ingest;
 pub mod ledger;
-pub mod triangulate;
-pub mod solve;
 pub mod readout;
+pub mod replay;
 pub mod report;
+pub mod service;
+pub mod solve;
 pub mod span;
+pub mod store;
+pub mod triangulate;

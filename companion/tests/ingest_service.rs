@@ -191,8 +191,7 @@ async fn two_vehicles_bad_traffic_and_replay_equals_live() {
         let live = report
             .solutions
             .iter()
-            .filter(|s| s.session.key == r.session.key)
-            .next_back()
+            .rfind(|s| s.session.key == r.session.key)
             .expect("a live solution per session");
         assert_eq!(live.outcome, r.outcome, "session {:?}", r.session.key);
         assert_eq!(live.n_keyframes, 40);

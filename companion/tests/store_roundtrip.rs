@@ -178,7 +178,7 @@ fn round_trip_keyframes_status_and_solutions() {
                 n,
                 &settings,
                 &serde_json::json!({}),
-                &[span.clone()],
+                std::slice::from_ref(&span),
             )
             .unwrap();
     }

@@ -1,13 +1,13 @@
 //! sagscope firmware.
 
+pub mod config;
+pub mod detector;
 pub mod frame;
+pub mod keyframe;
+pub mod pipeline;
 pub mod segment;
+pub mod session;
+pub mod source;
 pub mod spacers;
 pub mod telemetry;
-pub mod keyframe;
-pub mod source;
 pub mod uplink;
-pub mod detector;
-pub mod config;
-pub mod session;
-pub mod pipeline;

@@ -115,7 +115,7 @@ fn feed_telemetry(tel: &SharedTelemetry, until_s: f64) {
             },
         ))
         .unwrap();
-        if t_ms % 200 == 0 {
+        if t_ms.is_multiple_of(200) {
             tel.ingest(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                 time_usec: u64::from(t_ms) * 1000,
                 fix_type: GpsFixType::GPS_FIX_TYPE_RTK_FIXED,

@@ -82,7 +82,7 @@ impl Channel {
 
 fn message(index: u32) -> Vec<u8> {
     // Alternate one-fragment keyframe-sized messages with three-fragment ones.
-    let len = if index % 3 == 0 { 300 } else { 90 };
+    let len = if index.is_multiple_of(3) { 300 } else { 90 };
     (0..len).map(|i| (index as usize * 31 + i) as u8).collect()
 }
 

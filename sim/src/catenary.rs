@@ -66,9 +66,12 @@ impl Catenary {
             dh_m,
             parameter_m,
         };
-        if !(span_m > 0.0 && span_m.is_finite() && dh_m.is_finite() && parameter_m > 0.0)
-            || !parameter_m.is_finite()
-        {
+        let valid = span_m.is_finite()
+            && span_m > 0.0
+            && dh_m.is_finite()
+            && parameter_m.is_finite()
+            && parameter_m > 0.0;
+        if !valid {
             return Err(bad);
         }
         let c = parameter_m;

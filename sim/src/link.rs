@@ -102,10 +102,10 @@ impl LinkImpairment {
                 return Err(format!("{name} = {p} is not a probability"));
             }
         }
-        if let Some(b) = self.burst {
-            if b.p_good_to_bad + b.p_bad_to_good <= 0.0 {
-                return Err("burst: transition probabilities are both zero".into());
-            }
+        if let Some(b) = self.burst
+            && b.p_good_to_bad + b.p_bad_to_good <= 0.0
+        {
+            return Err("burst: transition probabilities are both zero".into());
         }
         for (name, v) in [
             ("latency_ms", self.latency_ms),

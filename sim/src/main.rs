@@ -154,6 +154,9 @@ struct SurveyCli {
     quiet: bool,
 }
 
+/// Where the autopilot subcommand writes its MAVLink bytes.
+type TelemetrySink = Box<dyn FnMut(&[u8]) -> Result<()>>;
+
 fn survey(a: SurveyCli) -> Result<()> {
     use sagscope_sim::survey::{runner, table};
     let s = runner::load_scenario(&a.scenario, &a.sets, a.seed)?;
@@ -270,7 +273,7 @@ fn main() -> Result<()> {
             let mut ap = cli::autopilot(&s)?;
             let dur = seconds.unwrap_or(ap.trajectory().duration_s());
             let end_us = s.flight.start_time_us + (dur * 1e6) as u64;
-            let mut sink: Box<dyn FnMut(&[u8]) -> Result<()>> = match (udpout, file) {
+            let mut sink: TelemetrySink = match (udpout, file) {
                 (Some(addr), None) => {
                     let target = cli::parse_endpoint(&addr, "udpout")?;
                     let sock = std::net::UdpSocket::bind("0.0.0.0:0")?;
@@ -308,10 +311,10 @@ fn main() -> Result<()> {
                 }
                 for m in ap.emit_until(next) {
                     sink(&m.to_bytes())?;
-                    if let Some(t) = truth_out.as_mut() {
-                        if m.message.message_name() == "GLOBAL_POSITION_INT" {
-                            writeln!(t, "{}", cli::truth_row(&ap, m.time_us))?;
-                        }
+                    if let Some(t) = truth_out.as_mut()
+                        && m.message.message_name() == "GLOBAL_POSITION_INT"
+                    {
+                        writeln!(t, "{}", cli::truth_row(&ap, m.time_us))?;
                     }
                 }
             }

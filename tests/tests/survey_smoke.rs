@@ -7,7 +7,7 @@
 //! The test builds the `sagscope-sim` binary of the current profile first (the survey needs a program to
 //! re-execute), so the first run includes that link step.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use sagscope_sim::survey::runner::{SurveyOptions, SurveyOutcome, run_survey};
@@ -38,7 +38,7 @@ fn sim_binary() -> PathBuf {
     exe
 }
 
-fn survey(exe: &PathBuf, out: PathBuf, restart: Option<usize>) -> SurveyOutcome {
+fn survey(exe: &Path, out: PathBuf, restart: Option<usize>) -> SurveyOutcome {
     let root = workspace_root();
     let opts = SurveyOptions {
         scenario: root.join("scenarios/smoke.toml"),
@@ -51,7 +51,7 @@ fn survey(exe: &PathBuf, out: PathBuf, restart: Option<usize>) -> SurveyOutcome 
             "link.reorder=0.05".into(),
         ],
         model: root.join("models/spacer-seg-int8.onnx"),
-        exe: exe.clone(),
+        exe: exe.to_path_buf(),
         restart_ground_at_frame: restart,
         progress: false,
     };

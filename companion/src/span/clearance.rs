@@ -161,7 +161,10 @@ impl GroundModel {
         let mut near: Vec<(f64, usize)> = Vec::new();
         for di in -1..=1 {
             for dj in -1..=1 {
-                if let Some(v) = self.grid.get(&(ci.saturating_add(di), cj.saturating_add(dj))) {
+                if let Some(v) = self
+                    .grid
+                    .get(&(ci.saturating_add(di), cj.saturating_add(dj)))
+                {
                     for &k in v {
                         let p = &self.points[k];
                         let d2 = (p.x - e_m).powi(2) + (p.y - n_m).powi(2);

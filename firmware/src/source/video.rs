@@ -163,7 +163,7 @@ mod tests {
     impl Read for Choppy {
         fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
             self.calls += 1;
-            if self.calls % 2 == 0 {
+            if self.calls.is_multiple_of(2) {
                 return Err(ErrorKind::Interrupted.into());
             }
             let n = buf.len().min(7).min(self.data.len() - self.pos);

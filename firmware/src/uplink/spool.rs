@@ -120,8 +120,11 @@ fn encode_record(kind: u8, id: u64, payload: &[u8]) -> Vec<u8> {
     out
 }
 
+/// One journal record: kind, packet id, payload.
+type Record<'a> = (u8, u64, &'a [u8]);
+
 /// Parse records from journal bytes; returns the records and the length of the valid prefix.
-fn parse_records(bytes: &[u8]) -> (Vec<(u8, u64, &[u8])>, usize) {
+fn parse_records(bytes: &[u8]) -> (Vec<Record<'_>>, usize) {
     let mut out = Vec::new();
     let mut pos = 0usize;
     while bytes.len() - pos >= RECORD_HEADER {

@@ -89,12 +89,11 @@ pub fn apply(canvas: &mut Canvas, fx: &Effects) {
             *v = out.clamp(0.0, 255.0) as u8;
         }
     }
-    if fx.jpeg_quality > 0 {
-        if let Some(rgb) =
+    if fx.jpeg_quality > 0
+        && let Some(rgb) =
             jpeg_round_trip(&canvas.rgb, canvas.width, canvas.height, fx.jpeg_quality)
-        {
-            canvas.rgb = rgb;
-        }
+    {
+        canvas.rgb = rgb;
     }
 }
 

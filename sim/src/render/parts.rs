@@ -182,19 +182,19 @@ pub fn tower_parts(world: &World, index: usize, seed: u64) -> Vec<Capsule3> {
         }
     }
     let h = hash(seed ^ index as u64 ^ 0x4e57);
-    if h % 3 == 0 {
-        if let Some((a, _)) = attach.first() {
-            let c = Vector3::new(a.x, a.y, a.z + 3.9) + side * 0.6;
-            for k in 0..14u64 {
-                let hk = hash(h ^ k);
-                let ang = (hk & 0xffff) as f64 / 65535.0 * std::f64::consts::TAU;
-                let dir = Vector3::new(
-                    ang.cos(),
-                    ang.sin(),
-                    ((hk >> 16) & 0xff) as f64 / 255.0 * 0.6 - 0.3,
-                );
-                out.push(Capsule3::new(c - dir * 0.45, c + dir * 0.45, 0.06, NEST));
-            }
+    if h.is_multiple_of(3)
+        && let Some((a, _)) = attach.first()
+    {
+        let c = Vector3::new(a.x, a.y, a.z + 3.9) + side * 0.6;
+        for k in 0..14u64 {
+            let hk = hash(h ^ k);
+            let ang = (hk & 0xffff) as f64 / 65535.0 * std::f64::consts::TAU;
+            let dir = Vector3::new(
+                ang.cos(),
+                ang.sin(),
+                ((hk >> 16) & 0xff) as f64 / 255.0 * 0.6 - 0.3,
+            );
+            out.push(Capsule3::new(c - dir * 0.45, c + dir * 0.45, 0.06, NEST));
         }
     }
     out

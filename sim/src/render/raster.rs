@@ -132,16 +132,16 @@ impl Canvas {
                 let lit = 0.55 + 0.45 * (1.0 - a * a).max(0.0).sqrt() - 0.2 * a;
                 let spec = (1.0 - (a + 0.35).abs() * 4.0).max(0.0) * 0.25;
                 let i = row + xx as usize;
-                for ch in 0..3 {
-                    let src = (rgb[ch] * lit + spec).clamp(0.0, 1.0) * 255.0;
+                for (ch, &colour) in rgb.iter().enumerate().take(3) {
+                    let src = (colour * lit + spec).clamp(0.0, 1.0) * 255.0;
                     let dst = &mut self.rgb[3 * i + ch];
                     *dst = (f32::from(*dst) * (1.0 - cover) + src * cover + 0.5) as u8;
                 }
-                if let Some(m) = mask {
-                    if sd <= 0.0 {
-                        self.class[i] = m.class;
-                        self.instance[i] = m.instance;
-                    }
+                if let Some(m) = mask
+                    && sd <= 0.0
+                {
+                    self.class[i] = m.class;
+                    self.instance[i] = m.instance;
                 }
             }
         }
