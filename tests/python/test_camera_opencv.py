@@ -47,7 +47,12 @@ def test_undistort_matches_opencv():
     observed = run("project-brown", pts).astype(np.float64)
     ours = run("undistort-brown", observed).astype(np.float64)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
-    cv = cv2.undistortPointsIter(observed.reshape(-1, 1, 2), K, DIST, None, K, crit).reshape(-1, 2)
+    src = observed.reshape(-1, 1, 2)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        cv = cv2.undistortPointsIter(src, K, DIST, None, K, crit)
+    else:  # OpenCV 5.x folded the iterative variant into undistortPoints
+        cv = cv2.undistortPoints(src, K, DIST, None, None, K, crit)
+    cv = cv.reshape(-1, 2)
     ideal = np.stack([X0 + F * pts[:, 0] / pts[:, 2], Y0 + F * pts[:, 1] / pts[:, 2]], axis=1)
     assert np.abs(ours - ideal).max() < 1e-5
     assert np.abs(ours - cv).max() < 1e-3, f"max |ours − OpenCV| = {np.abs(ours - cv).max()} px"
