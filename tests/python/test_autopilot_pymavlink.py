@@ -21,7 +21,9 @@ SIM = Path(os.environ.get("SAGSCOPE_SIM", ROOT / "target" / "debug" / "sagscope-
 @pytest.fixture(scope="module")
 def telemetry(tmp_path_factory):
     if not SIM.exists():
-        pytest.skip(f"{SIM} not built")
+        # A clean checkout: build the sim binary the test drives (same profile as the default path).
+        subprocess.run(["cargo", "build", "--quiet", "-p", "sagscope-sim", "--bin", "sagscope-sim"],
+                       cwd=ROOT, check=True)
     d = tmp_path_factory.mktemp("ap")
     raw, truth = d / "telemetry.mav", d / "truth.csv"
     subprocess.run([str(SIM), "autopilot", str(ROOT / "scenarios" / "smoke.toml"), "--file", str(raw),
