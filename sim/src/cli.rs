@@ -12,7 +12,7 @@ use crate::autopilot::Autopilot;
 use crate::flight::Trajectory;
 use crate::render::background::Cover;
 use crate::render::effects::Effects;
-use crate::render::{RenderOptions, Scene, Viewport};
+use crate::render::{CameraPose, RenderOptions, Scene, Viewport};
 use crate::scenario::Scenario;
 use crate::sensors::SensorModel;
 use crate::world::World;
@@ -115,6 +115,48 @@ pub fn scene(s: &Scenario) -> Result<Scene> {
     Ok(Scene::new(world, camera, &covers, s.seed))
 }
 
+/// Frame `k` of a scenario's flight, as the camera takes it: the nominal capture time (autopilot clock, what the
+/// onboard is told), the true exposure time (earlier by the camera delay and jitter), the true camera pose at that
+/// moment and the render options. The one definition shared by `render` and `survey`.
+pub struct FrameShot {
+    /// Nominal capture time, µs of autopilot boot time.
+    pub nominal_us: u64,
+    /// True exposure time, µs of autopilot boot time.
+    pub true_us: f64,
+    /// True camera pose at the exposure.
+    pub pose: CameraPose,
+    /// Render options for this frame (survey time, effects seeded per frame).
+    pub options: RenderOptions,
+}
+
+/// See [`FrameShot`].
+pub fn frame_shot(s: &Scenario, tr: &Trajectory, sensors: &SensorModel, k: usize) -> FrameShot {
+    let nominal_us =
+        s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
+    let true_us = nominal_us as f64 - sensors.capture_delay_us(k as u64);
+    let t_s = (true_us - s.flight.start_time_us as f64) / 1e6;
+    let pose = tr.state(t_s).camera_pose(&sensors.boresight);
+    let options = RenderOptions {
+        time_s: t_s,
+        effects: Effects {
+            exposure: s.camera.exposure as f32,
+            noise_sigma: s.camera.noise_sigma as f32,
+            blur_px: s.camera.blur_px,
+            jpeg_quality: s.camera.jpeg_quality,
+            seed: s.seed ^ k as u64,
+            ..Default::default()
+        },
+        towers: true,
+        dampers: true,
+    };
+    FrameShot {
+        nominal_us,
+        true_us,
+        pose,
+        options,
+    }
+}
+
 /// Renders survey frames `first, first + every, …` into `out`: `frame_NNNNN.png`, `frames.csv`
 /// (`file,capture_time_us`, the nominal capture times the onboard sees) and `frames_truth.jsonl` (per frame: true
 /// exposure time, true camera pose, spacer truth).
@@ -143,25 +185,12 @@ pub fn render_survey(
     let mut render_s = 0.0;
     let mut frames = 0;
     for k in (first..last).step_by(every) {
-        let nominal_us =
-            s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
-        let true_us = nominal_us as f64 - sensors.capture_delay_us(k as u64);
-        let t_s = (true_us - s.flight.start_time_us as f64) / 1e6;
-        let state = tr.state(t_s);
-        let pose = state.camera_pose(&sensors.boresight);
-        let opts = RenderOptions {
-            time_s: t_s,
-            effects: Effects {
-                exposure: s.camera.exposure as f32,
-                noise_sigma: s.camera.noise_sigma as f32,
-                blur_px: s.camera.blur_px,
-                jpeg_quality: s.camera.jpeg_quality,
-                seed: s.seed ^ k as u64,
-                ..Default::default()
-            },
-            towers: true,
-            dampers: true,
-        };
+        let FrameShot {
+            nominal_us,
+            true_us,
+            pose,
+            options: opts,
+        } = frame_shot(s, &tr, &sensors, k);
         let r0 = std::time::Instant::now();
         let view = scene.render(&pose, &opts, &vp);
         render_s += r0.elapsed().as_secs_f64();

@@ -23,8 +23,7 @@ use sagscope_protocol::carrier::SigningKey;
 
 use crate::cli;
 use crate::flight::Trajectory;
-use crate::render::effects::Effects;
-use crate::render::{RenderOptions, Viewport};
+use crate::render::Viewport;
 use crate::scenario::Scenario;
 use crate::sensors::SensorModel;
 use crate::survey::overrides::apply_overrides;
@@ -270,8 +269,12 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     span_bar.set_style(style);
     span_bar.set_prefix("spans solved");
     for k in 0..n_frames {
-        let nominal_us =
-            s.flight.start_time_us + (k as f64 * 1e6 / s.flight.frame_rate_hz).round() as u64;
+        let cli::FrameShot {
+            nominal_us,
+            pose,
+            options,
+            ..
+        } = cli::frame_shot(&s, &tr, &sensors, k);
         let horizon_us = nominal_us + 500_000;
         while ap.next_time_us() <= horizon_us {
             let next = ap.next_time_us();
@@ -279,22 +282,6 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
                 let _ = telemetry.send_to(&m.to_bytes(), telemetry_to);
             }
         }
-        let true_us = nominal_us as f64 - sensors.capture_delay_us(k as u64);
-        let t_s = (true_us - s.flight.start_time_us as f64) / 1e6;
-        let pose = tr.state(t_s).camera_pose(&sensors.boresight);
-        let options = RenderOptions {
-            time_s: t_s,
-            effects: Effects {
-                exposure: s.camera.exposure as f32,
-                noise_sigma: s.camera.noise_sigma as f32,
-                blur_px: s.camera.blur_px,
-                jpeg_quality: s.camera.jpeg_quality,
-                seed: s.seed ^ k as u64,
-                ..Default::default()
-            },
-            towers: true,
-            dampers: true,
-        };
         let view = scene.render(&pose, &options, &vp);
         frames_in
             .write_all(&view.canvas.rgb)
