@@ -3,11 +3,14 @@
 //! One tokio task owns the link, the carrier (signature checks), the [`IngestCore`] and the store
 //! connection. Frames are received until the link goes quiet for a moment or a batch is full, the batch is
 //! committed in one transaction, and only then is feedback (`Ack`/`Nack`) produced and sent — so a
-//! `kill -9` at any moment loses nothing that was acknowledged. A solve worker thread with its own
+//! `kill -9` at any moment loses nothing that was acknowledged. Feedback for a vehicle goes to the link peer
+//! its last verified frame came from ([`Link::recv_from`] / [`Link::send_to`]), so several vehicles on one
+//! listening UDP port each get their own acknowledgements. A solve worker thread with its own
 //! store connection (WAL lets it read while the ingest writes) re-solves a session when it has new
 //! keyframes, at most every `solve_interval`, and hands the results to a [`SolutionSink`] (the binary's
 //! terminal table and `NAMED_VALUE_FLOAT` readout).
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::mpsc as std_mpsc;
@@ -17,7 +20,7 @@ use sagscope_protocol::carrier::dialect::TUNNEL_DATA;
 use sagscope_protocol::carrier::{
     Carrier, CarrierConfig, CarrierStats, MavMessage, SAGSCOPE_PAYLOAD_TYPE,
 };
-use sagscope_protocol::link::{Link, MAX_LINK_CHUNK};
+use sagscope_protocol::link::{Link, LinkPeer, MAX_LINK_CHUNK};
 use sagscope_protocol::reliability::ReceiverConfig;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
@@ -131,6 +134,8 @@ where
     let mut feedback = tokio::time::interval(config.feedback_tick);
     feedback.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut quiet_deadline: Option<Instant> = None;
+    // Where each sender's feedback goes: the peer of its last verified frame.
+    let mut peers: BTreeMap<SenderId, LinkPeer> = BTreeMap::new();
     tokio::pin!(shutdown);
 
     loop {
@@ -143,8 +148,8 @@ where
         tokio::select! {
             biased;
             () = &mut shutdown => break,
-            received = link.recv(&mut buf) => {
-                let len = received?;
+            received = link.recv_from(&mut buf) => {
+                let (len, peer) = received?;
                 let chunk = &buf[..len];
                 let now_us = elapsed_us(start);
                 let unix_ms = unix_now_ms();
@@ -159,6 +164,7 @@ where
                                 system_id: incoming.system_id,
                                 component_id: incoming.component_id,
                             };
+                            peers.insert(sender, peer);
                             core.handle_datagram(sender, datagram, now_us, unix_ms);
                         }
                         None => report.foreign_messages += 1,
@@ -174,7 +180,7 @@ where
             () = quiet => {
                 commit_and_notify(&mut core, &mut store, worker.as_ref());
                 quiet_deadline = None;
-                send_feedback(&mut core, &mut carrier, &link, start, &mut report).await;
+                send_feedback(&mut core, &mut carrier, &link, &peers, start, &mut report).await;
             }
             _ = feedback.tick() => {
                 commit_and_notify(&mut core, &mut store, worker.as_ref());
@@ -182,7 +188,7 @@ where
                 if let Some(writer) = capture.as_mut() {
                     writer.flush()?;
                 }
-                send_feedback(&mut core, &mut carrier, &link, start, &mut report).await;
+                send_feedback(&mut core, &mut carrier, &link, &peers, start, &mut report).await;
             }
             Some(event) = solved_rx.recv() => {
                 handle_worker_event(event, sink.as_deref_mut(), &mut report);
@@ -192,7 +198,7 @@ where
 
     // Shutdown: commit what is queued and acknowledge it, then let the worker finish its last solves.
     commit_and_notify(&mut core, &mut store, worker.as_ref());
-    send_feedback(&mut core, &mut carrier, &link, start, &mut report).await;
+    send_feedback(&mut core, &mut carrier, &link, &peers, start, &mut report).await;
     if let Some(writer) = capture.as_mut() {
         writer.flush()?;
     }
@@ -256,6 +262,7 @@ async fn send_feedback<L: Link>(
     core: &mut IngestCore,
     carrier: &mut Carrier,
     link: &L,
+    peers: &BTreeMap<SenderId, LinkPeer>,
     start: Instant,
     report: &mut ServiceReport,
 ) {
@@ -269,7 +276,10 @@ async fn send_feedback<L: Link>(
         };
         tunnel.payload[..datagram.len()].copy_from_slice(&datagram);
         let sent = match carrier.encode(&MavMessage::TUNNEL(tunnel)) {
-            Ok(frame) => link.send(&frame).await.is_ok(),
+            Ok(frame) => {
+                let peer = peers.get(&sender).copied().unwrap_or_default();
+                link.send_to(peer, &frame).await.is_ok()
+            }
             Err(_) => false,
         };
         if !sent {

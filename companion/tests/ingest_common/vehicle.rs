@@ -23,6 +23,8 @@ pub struct Vehicle {
     /// Reliable sequence numbers the ground has acknowledged.
     pub acked: BTreeSet<u32>,
     pub pushed: u32,
+    /// Feedback frames that reached this vehicle but were addressed to another one.
+    pub misaddressed: u64,
 }
 
 impl Vehicle {
@@ -39,6 +41,7 @@ impl Vehicle {
             carrier: Carrier::new(CarrierConfig::signed(system_id, 191, SigningKey(KEY), 0)),
             acked: BTreeSet::new(),
             pushed: 0,
+            misaddressed: 0,
         }
     }
 
@@ -72,6 +75,7 @@ impl Vehicle {
                 continue;
             };
             if !addressed {
+                self.misaddressed += 1;
                 continue;
             }
             if let Ok(Packet::Ack(ack)) = self.sender.handle_feedback(d, now_us) {
