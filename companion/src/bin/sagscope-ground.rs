@@ -7,13 +7,13 @@ use clap::{Args, Parser, Subcommand};
 use sagscope_companion::config::GroundSettings;
 use sagscope_companion::ingest::pipeline::{PipelineSolver, ReferenceSags, span_reports};
 use sagscope_companion::ingest::solver::SessionSolution;
+use sagscope_companion::ingest::transport::GroundAddress;
 use sagscope_companion::ledger::TowerLedger;
 use sagscope_companion::readout::gcs::GcsSender;
 use sagscope_companion::readout::table::{LiveTable, SpanProgress};
 use sagscope_companion::report::{SurveyReport, write_all};
 use sagscope_companion::service::{ServiceConfig, SolutionSink, run, unix_now_ms};
 use sagscope_protocol::carrier::{CarrierConfig, SigningKey};
-use sagscope_protocol::link::UdpLink;
 
 #[derive(Parser)]
 #[command(name = "sagscope-ground", version, about = "sagscope ground station")]
@@ -56,7 +56,8 @@ struct SolveArgs {
 
 #[derive(Args)]
 struct ServeArgs {
-    /// `udpin:HOST:PORT` (listen) or `udpout:HOST:PORT`.
+    /// `udpin:HOST:PORT` (listen; several vehicles may send there), `udpout:HOST:PORT` or
+    /// `serial:PATH[:BAUD]` (e.g. `serial:/dev/ttyUSB0:57600`).
     #[arg(long)]
     listen: String,
     /// 64 hex digits: the MAVLink 2 signing key.
@@ -259,9 +260,10 @@ fn serve(args: ServeArgs) -> Result<()> {
     };
     let runtime = tokio::runtime::Runtime::new().context("tokio runtime")?;
     let report = runtime.block_on(async {
-        let link = UdpLink::open_str(&args.listen)
-            .await
-            .with_context(|| format!("opening {}", args.listen))?;
+        let link = GroundAddress::parse(&args.listen)
+            .with_context(|| format!("--listen {}", args.listen))?
+            .open()
+            .await?;
         tracing::info!("listening on {}", args.listen);
         let shutdown = async {
             let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
