@@ -111,26 +111,81 @@ fn seam_does_not_split_a_spacer() {
     assert!((dets[0].centroid_px - Vector2::new(121.0, 90.0)).norm() < 0.35);
 }
 
+/// Paint an ellipse (centre, semi-axes and rotation in input pixels / radians) with 4×4
+/// supersampled coverage per cell.
+fn ellipse(seg: &mut SegmentationOutput, c: Vector2<f64>, a: f64, b: f64, angle: f64) {
+    let s = f64::from(STRIDE);
+    let (sin, cos) = angle.sin_cos();
+    for i in 0..seg.out_height {
+        for j in 0..seg.out_width {
+            let mut inside = 0;
+            for u in 0..4 {
+                for v in 0..4 {
+                    let x = f64::from(j) * s - 0.5 + (f64::from(u) + 0.5) * s / 4.0 - c.x;
+                    let y = f64::from(i) * s - 0.5 + (f64::from(v) + 0.5) * s / 4.0 - c.y;
+                    let (p, q) = (cos * x + sin * y, -sin * x + cos * y);
+                    if (p / a).powi(2) + (q / b).powi(2) <= 1.0 {
+                        inside += 1;
+                    }
+                }
+            }
+            let cov = f64::from(inside) / 16.0;
+            let k = (i * seg.out_width + j) as usize;
+            if cov >= 0.5 {
+                seg.classes[k] = CLASS_SPACER;
+            }
+            let p = (cov * 0.95 * 255.0).round() as u8;
+            seg.spacer_prob[k] = seg.spacer_prob[k].max(p);
+        }
+    }
+}
+
 #[test]
-#[ignore = "known gap: the distance-core split does not yet separate these two touching discs"]
 fn touching_instances_are_split_with_accurate_centres() {
+    // Pairs of touching discs (r = 10 px, centres 19 px apart: the masks overlap by 1 px) at
+    // sub-pixel offsets and several directions.
+    let mut worst_px = 0.0f64;
+    let mut cases = 0;
+    for n in 0..6 {
+        for angle_deg in [0.0f64, 30.0, 90.0, 135.0] {
+            let t = angle_deg.to_radians();
+            let mid = Vector2::new(140.0 + 0.31 * f64::from(n), 90.0 + 0.17 * f64::from(n));
+            let half = Vector2::new(t.cos(), t.sin()) * 9.5;
+            let (a, b) = (mid - half, mid + half);
+            let mut seg = empty(140, 90);
+            disc(&mut seg, a.x, a.y, 10.0, 0.95);
+            disc(&mut seg, b.x, b.y, 10.0, 0.95);
+            conductor_row(&mut seg, 60);
+            let mut ex = SpacerExtractor::new(ExtractConfig {
+                filter_radius_px: 60.0,
+                ..config(CentroidWeighting::Probability)
+            });
+            let (dets, stats) = ex.extract(&seg).unwrap();
+            assert_eq!(stats.components, 1, "the discs touch");
+            assert_eq!(dets.len(), 2, "n {n} angle {angle_deg}: {stats:?}");
+            assert!(dets.iter().all(|d| d.split));
+            for truth in [a, b] {
+                let err = dets
+                    .iter()
+                    .map(|d| (d.centroid_px - truth).norm())
+                    .fold(f64::INFINITY, f64::min);
+                worst_px = worst_px.max(err);
+            }
+            cases += 1;
+        }
+    }
+    println!("touching discs: {cases} pairs, worst centre error {worst_px:.3} px");
+    // The cells on the dividing line are shared by where the estimated radical line crosses
+    // them; measured worst 0.29 px over the 48 centres (most below 0.2 px; without the sharing
+    // the hard watershed line on the 2-px grid gave 0.52 px).
+    assert!(worst_px < 0.35, "worst centre error {worst_px} px");
+
+    // Without the split the merged centre lies between them: a bad feature point.
     let mut seg = empty(140, 90);
     let (a, b) = (Vector2::new(100.0, 90.0), Vector2::new(119.0, 90.0));
     disc(&mut seg, a.x, a.y, 10.0, 0.95);
     disc(&mut seg, b.x, b.y, 10.0, 0.95);
     conductor_row(&mut seg, 52);
-    let mut ex = SpacerExtractor::new(config(CentroidWeighting::Area));
-    let (dets, stats) = ex.extract(&seg).unwrap();
-    assert_eq!(stats.components, 1, "the discs touch");
-    assert_eq!(dets.len(), 2, "{stats:?}");
-    let mut xs: Vec<f64> = dets.iter().map(|d| d.centroid_px.x).collect();
-    xs.sort_by(f64::total_cmp);
-    assert!(
-        (xs[0] - a.x).abs() < 0.8 && (xs[1] - b.x).abs() < 0.8,
-        "{xs:?}"
-    );
-    assert!(dets.iter().all(|d| d.split));
-    // Without the split the merged centre lies between them: a bad feature point.
     let mut ex = SpacerExtractor::new(ExtractConfig {
         split: sagscope_firmware::spacers::SplitConfig {
             enabled: false,
@@ -141,6 +196,78 @@ fn touching_instances_are_split_with_accurate_centres() {
     let (merged, _) = ex.extract(&seg).unwrap();
     assert_eq!(merged.len(), 1);
     assert!((merged[0].centroid_px.x - (a.x + b.x) / 2.0).abs() < 1.0);
+}
+
+#[test]
+fn elongated_and_bumpy_spacers_are_not_split() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut worst_px = 0.0f64;
+    for n in 0..24 {
+        let c = Vector2::new(140.0 + rng.random::<f64>(), 90.0 + rng.random::<f64>());
+        let angle = rng.random::<f64>() * std::f64::consts::PI;
+        // Bars 30–50 px long, 6–10 px thick: a spacer seen from above.
+        let a = 15.0 + 10.0 * rng.random::<f64>();
+        let b = 3.0 + 2.0 * rng.random::<f64>();
+        let mut seg = empty(140, 90);
+        ellipse(&mut seg, c, a, b, angle);
+        // A bumpy probability and a ragged outline: flip some edge cells (coverage between
+        // 1/4 and 3/4) on or off.
+        for k in 0..seg.classes.len() {
+            let p0 = seg.spacer_prob[k];
+            let noise: f64 = rng.random();
+            if (60..182).contains(&p0) && noise < 0.15 {
+                seg.classes[k] = if seg.classes[k] == CLASS_SPACER {
+                    0
+                } else {
+                    CLASS_SPACER
+                };
+            }
+            if p0 > 0 {
+                let bump = 0.6 + 0.4 * rng.random::<f64>();
+                seg.spacer_prob[k] = (f64::from(p0) * bump) as u8;
+            }
+        }
+        conductor_row(&mut seg, 60);
+        let mut ex = SpacerExtractor::new(ExtractConfig {
+            filter_radius_px: 80.0,
+            keep_unsupported: true,
+            ..config(CentroidWeighting::Probability)
+        });
+        let (dets, stats) = ex.extract(&seg).unwrap();
+        let big: Vec<_> = dets.iter().filter(|d| d.mask_area_px > 40).collect();
+        assert_eq!(big.len(), 1, "bar {n} ({a:.1}×{b:.1} px) split: {stats:?}");
+        assert!(!big[0].split);
+        worst_px = worst_px.max((big[0].centroid_px - c).norm());
+    }
+    // The flipped edge cells move the centre (a random ragged outline, not a bias).
+    println!("bumpy bars: worst centre error {worst_px:.3} px");
+    assert!(worst_px < 1.0, "worst centre error {worst_px} px");
+}
+
+#[test]
+fn touching_spacer_across_a_seam_is_split_but_one_spacer_on_a_seam_is_not() {
+    // A seam (a probability step between two tiles) through the middle of one disc keeps it
+    // whole; two touching discs with the seam between them still split.
+    let mut seg = empty(140, 90);
+    disc(&mut seg, 129.0, 90.0, 10.0, 0.95);
+    disc(&mut seg, 148.0, 90.0, 10.0, 0.95);
+    for i in 0..90u32 {
+        for j in 65..140u32 {
+            let k = (i * 140 + j) as usize;
+            seg.spacer_prob[k] = (f64::from(seg.spacer_prob[k]) * 0.8).round() as u8;
+        }
+    }
+    conductor_row(&mut seg, 52);
+    let mut ex = SpacerExtractor::new(config(CentroidWeighting::Area));
+    let (dets, stats) = ex.extract(&seg).unwrap();
+    assert_eq!(dets.len(), 2, "{stats:?}");
+    let mut xs: Vec<f64> = dets.iter().map(|d| d.centroid_px.x).collect();
+    xs.sort_by(f64::total_cmp);
+    assert!(
+        (xs[0] - 129.0).abs() < 0.4 && (xs[1] - 148.0).abs() < 0.4,
+        "{xs:?}"
+    );
 }
 
 #[test]

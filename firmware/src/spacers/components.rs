@@ -3,25 +3,31 @@
 //!
 //! The segmenter's output is already stitched frame-wide (contract 5), so a spacer that straddles
 //! a tile seam is one 8-connected component here. Two spacers whose masks touch in the image
-//! (e.g. spacers of two phases seen one behind the other) form one component too; they are split
-//! by a marker-based region growing on the chamfer distance to the mask boundary: the cores
-//! `{d ≥ core_fraction · max d}` of the component are the markers, and when there are two or
-//! more large-enough cores every cell of the component is given to the core it reaches first
-//! (geodesic breadth-first growth inside the component). A single bar, ring or cross keeps one
-//! connected core and is never split.
+//! (e.g. spacers of two phases seen one behind the other) form one component too. They are
+//! split on the landscape of the chamfer distance to the mask boundary (h-maxima): every local
+//! maximum whose basin is separated from a higher one by a deep enough saddle (the neck between
+//! two instances) is an instance centre, and a marker-controlled watershed from those centres
+//! gives every cell of the component to one instance. A bar, ring or cross has a flat ridge, a
+//! bumpy outline only shallow saddles: they are never split.
 
-use std::collections::VecDeque;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 /// Gates of the touching-instance split.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplitConfig {
     /// Split at all.
     pub enabled: bool,
-    /// A core is the part of a component whose boundary distance is at least this fraction of
-    /// the component's largest boundary distance (0 < f < 1).
-    pub core_fraction: f64,
-    /// A core must have at least this many cells to count as an instance marker.
-    pub min_core_cells: usize,
+    /// A second peak of the boundary distance counts as another instance only when the saddle
+    /// between it and a higher peak lies at least this many cells below it…
+    pub min_depth_cells: f64,
+    /// … and at least this fraction of its height below it (0..=1): the neck between two
+    /// touching spacers is much thinner than either spacer, a bumpy outline is not.
+    pub min_depth_fraction: f64,
+    /// Peaks closer than this (cells) are one instance.
+    pub min_peak_separation_cells: f64,
+    /// A split is refused when any part would have fewer cells.
+    pub min_part_cells: usize,
     /// Components with fewer cells are never split.
     pub min_component_cells: usize,
 }
@@ -30,8 +36,10 @@ impl Default for SplitConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            core_fraction: 0.5,
-            min_core_cells: 3,
+            min_depth_cells: 1.5,
+            min_depth_fraction: 0.4,
+            min_peak_separation_cells: 3.0,
+            min_part_cells: 6,
             min_component_cells: 12,
         }
     }
@@ -51,10 +59,14 @@ pub struct Labeller {
 }
 
 /// One instance: the row-major cell indices of its mask in the output grid.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Instance {
     /// Row-major indices into the segmentation grid.
     pub cells: Vec<u32>,
+    /// Per cell of `cells`, the part of it that belongs to this instance (0..=1): 1 except on
+    /// the dividing line of a split, where a cell is shared between the two instances by
+    /// where the line crosses it.
+    pub shares: Vec<f32>,
     /// True when this instance came out of a component that was split.
     pub split: bool,
 }
@@ -140,6 +152,7 @@ pub fn split_component(cells: &[u32], width: usize, config: &SplitConfig) -> Vec
     let whole = || {
         vec![Instance {
             cells: cells.to_vec(),
+            shares: vec![1.0; cells.len()],
             split: false,
         }]
     };
@@ -161,11 +174,152 @@ pub fn split_component(cells: &[u32], width: usize, config: &SplitConfig) -> Vec
         let (x, y) = (c as usize % width, c as usize / width);
         (y - y_min + 1) * bw + (x - x_min + 1)
     };
-    // Chamfer (3-4) distance to the nearest background cell.
+    let dist = chamfer_distance(cells.iter().map(|&c| local(c)), bw, bh);
+    let peaks = significant_peaks(cells.iter().map(|&c| local(c)), &dist, bw, config);
+    if peaks.len() < 2 {
+        return whole();
+    }
+
+    // Marker-controlled watershed: flood from the peaks in order of decreasing distance, so
+    // the parts meet at the saddles (the necks between touching instances).
+    let mut owner = vec![u32::MAX; bw * bh];
+    let mut heap = BinaryHeap::new();
+    let mut order = 0u64;
+    for (rank, &p) in peaks.iter().enumerate() {
+        owner[p] = rank as u32;
+        heap.push((dist[p], Reverse(order), p));
+        order += 1;
+    }
+    while let Some((_, _, i)) = heap.pop() {
+        for k in neighbours8(i, bw) {
+            if dist[k] > 0 && owner[k] == u32::MAX {
+                owner[k] = owner[i];
+                heap.push((dist[k], Reverse(order), k));
+                order += 1;
+            }
+        }
+    }
+    let mut sizes = vec![0usize; peaks.len()];
+    for &c in cells {
+        let i = local(c);
+        // Every cell is reached: the component and the flood are both 8-connected.
+        if owner[i] == u32::MAX {
+            owner[i] = 0;
+        }
+        sizes[owner[i] as usize] += 1;
+    }
+    if sizes.iter().any(|&n| n < config.min_part_cells) {
+        return whole();
+    }
+    share_dividing_cells(cells, &owner, bw, local, peaks.len())
+}
+
+/// The parts of a split with the cells along each dividing line shared: two touching
+/// instances meet on their radical line (for two discs, the chord through their intersection
+/// points), estimated from the parts' centroids `c` and areas `A` (radius² = A/π). A cell next
+/// to another part gives that part the fraction of it that lies beyond the line
+/// (`clamp(0.5 − s, 0, 1)` for a signed distance `s` in cells). Two rounds: the second uses
+/// the centroids of the first.
+fn share_dividing_cells(
+    cells: &[u32],
+    owner: &[u32],
+    bw: usize,
+    local: impl Fn(u32) -> usize,
+    n_parts: usize,
+) -> Vec<Instance> {
+    let xy = |i: usize| ((i % bw) as f64, (i / bw) as f64);
+    // Per cell: (own part, share kept, other part, share given).
+    let mut split_of: Vec<(u32, f64, u32, f64)> = cells
+        .iter()
+        .map(|&c| (owner[local(c)], 1.0, u32::MAX, 0.0))
+        .collect();
+    for _round in 0..2 {
+        let mut sums = vec![(0.0f64, 0.0f64, 0.0f64); n_parts];
+        for (k, &c) in cells.iter().enumerate() {
+            let (x, y) = xy(local(c));
+            let (o, so, j, sj) = split_of[k];
+            for (part, share) in [(o, so), (j, sj)] {
+                if part != u32::MAX && share > 0.0 {
+                    let e = &mut sums[part as usize];
+                    e.0 += share;
+                    e.1 += share * x;
+                    e.2 += share * y;
+                }
+            }
+        }
+        let geo: Vec<(f64, f64, f64)> = sums
+            .iter()
+            .map(|&(a, sx, sy)| {
+                let a = a.max(1e-9);
+                (sx / a, sy / a, a / std::f64::consts::PI)
+            })
+            .collect();
+        // Power of point (x, y) with respect to part k's disc.
+        let power = |k: usize, x: f64, y: f64| {
+            let (cx, cy, r2) = geo[k];
+            (x - cx).powi(2) + (y - cy).powi(2) - r2
+        };
+        for (k, &c) in cells.iter().enumerate() {
+            let i = local(c);
+            let o = owner[i] as usize;
+            let (x, y) = xy(i);
+            // The other part closest in power among the 8 neighbours, if any.
+            let mut other: Option<usize> = None;
+            for n in neighbours8(i, bw) {
+                let v = owner[n];
+                if v == u32::MAX || v as usize == o {
+                    continue;
+                }
+                let v = v as usize;
+                if other.is_none_or(|w| power(v, x, y) < power(w, x, y)) {
+                    other = Some(v);
+                }
+            }
+            split_of[k] = match other {
+                None => (o as u32, 1.0, u32::MAX, 0.0),
+                Some(j) => {
+                    let (co, cj) = (geo[o], geo[j]);
+                    let gap = ((co.0 - cj.0).powi(2) + (co.1 - cj.1).powi(2)).sqrt();
+                    if gap < 1e-9 {
+                        (o as u32, 1.0, u32::MAX, 0.0)
+                    } else {
+                        // Positive on o's side of the radical line.
+                        let s = (power(j, x, y) - power(o, x, y)) / (2.0 * gap);
+                        let keep = (0.5 + s).clamp(0.0, 1.0);
+                        (o as u32, keep, j as u32, 1.0 - keep)
+                    }
+                }
+            };
+        }
+    }
+    let mut parts: Vec<Instance> = (0..n_parts)
+        .map(|_| Instance {
+            cells: Vec::new(),
+            shares: Vec::new(),
+            split: true,
+        })
+        .collect();
+    for (k, &c) in cells.iter().enumerate() {
+        let (o, so, j, sj) = split_of[k];
+        for (part, share) in [(o, so), (j, sj)] {
+            if part != u32::MAX && share > 0.0 {
+                parts[part as usize].cells.push(c);
+                parts[part as usize].shares.push(share as f32);
+            }
+        }
+    }
+    parts.retain(|p| !p.cells.is_empty());
+    parts
+}
+
+/// Chamfer (3-4) distance of every foreground cell of a `bw × bh` box (given as local indices,
+/// never on the box's outer ring) to the nearest background cell; 0 on background. Three
+/// units are one cell.
+fn chamfer_distance(fg: impl Iterator<Item = usize>, bw: usize, bh: usize) -> Vec<u32> {
     const INF: u32 = u32::MAX / 4;
     let mut dist = vec![0u32; bw * bh];
-    for &c in cells {
-        dist[local(c)] = INF;
+    for i in fg {
+        dist[i] = INF;
     }
     for y in 1..bh - 1 {
         for x in 1..bw - 1 {
@@ -173,12 +327,11 @@ pub fn split_component(cells: &[u32], width: usize, config: &SplitConfig) -> Vec
             if dist[i] == 0 {
                 continue;
             }
-            let d = dist[i]
+            dist[i] = dist[i]
                 .min(dist[i - 1] + 3)
                 .min(dist[i - bw] + 3)
                 .min(dist[i - bw - 1] + 4)
                 .min(dist[i - bw + 1] + 4);
-            dist[i] = d;
         }
     }
     for y in (1..bh - 1).rev() {
@@ -187,84 +340,95 @@ pub fn split_component(cells: &[u32], width: usize, config: &SplitConfig) -> Vec
             if dist[i] == 0 {
                 continue;
             }
-            let d = dist[i]
+            dist[i] = dist[i]
                 .min(dist[i + 1] + 3)
                 .min(dist[i + bw] + 3)
                 .min(dist[i + bw + 1] + 4)
                 .min(dist[i + bw - 1] + 4);
-            dist[i] = d;
         }
     }
-    let max_d = cells.iter().map(|&c| dist[local(c)]).max().unwrap_or(0);
-    let threshold =
-        ((config.core_fraction.clamp(0.05, 0.95) * f64::from(max_d)).ceil() as u32).max(1);
+    dist
+}
 
-    // Cores: 8-connected components of {d >= threshold} in the local box.
-    let mut core_id = vec![0u32; bw * bh];
-    let mut cores: Vec<Vec<usize>> = Vec::new();
-    let mut stack = Vec::new();
-    for &c in cells {
-        let s = local(c);
-        if dist[s] < threshold || core_id[s] != 0 {
-            continue;
+/// The peaks of the distance landscape that are instance centres: a union-find flooding from
+/// the highest distance down (the elder rule of persistence) records, for every local maximum,
+/// the saddle at which its basin meets a higher one. A maximum is significant when its depth
+/// `peak − saddle` is at least `min_depth_cells` and at least `min_depth_fraction · peak`, and
+/// it lies at least `min_peak_separation_cells` from every higher significant peak. The
+/// highest maximum is always significant. Returned highest first.
+fn significant_peaks(
+    fg: impl Iterator<Item = usize>,
+    dist: &[u32],
+    bw: usize,
+    config: &SplitConfig,
+) -> Vec<usize> {
+    let mut order: Vec<usize> = fg.collect();
+    // Decreasing distance; ties in index order so the result is deterministic.
+    order.sort_unstable_by(|&a, &b| dist[b].cmp(&dist[a]).then(a.cmp(&b)));
+    let mut parent = vec![u32::MAX; dist.len()];
+    // Per root: its peak cell.
+    let mut peak_of = vec![u32::MAX; dist.len()];
+    fn find(parent: &mut [u32], mut i: usize) -> usize {
+        while parent[i] as usize != i {
+            let p = parent[i] as usize;
+            parent[i] = parent[p];
+            i = parent[i] as usize;
         }
-        let id = cores.len() as u32 + 1;
-        let mut members = Vec::new();
-        core_id[s] = id;
-        stack.push(s);
-        while let Some(i) = stack.pop() {
-            members.push(i);
-            for k in neighbours8(i, bw) {
-                if dist[k] >= threshold && core_id[k] == 0 {
-                    core_id[k] = id;
-                    stack.push(k);
+        i
+    }
+    let min_depth = (config.min_depth_cells.max(0.0) * 3.0).ceil() as u32;
+    let fraction = config.min_depth_fraction.clamp(0.0, 1.0);
+    let mut candidates: Vec<(u32, usize)> = Vec::new();
+    let mut roots = Vec::with_capacity(8);
+    for &i in &order {
+        roots.clear();
+        for k in neighbours8(i, bw) {
+            if parent[k] != u32::MAX {
+                let r = find(&mut parent, k);
+                if !roots.contains(&r) {
+                    roots.push(r);
                 }
             }
         }
-        cores.push(members);
-    }
-    let big: Vec<usize> = (0..cores.len())
-        .filter(|&k| cores[k].len() >= config.min_core_cells)
-        .collect();
-    if big.len() < 2 {
-        return whole();
-    }
-
-    // Geodesic growth from the big cores through the component (small cores are absorbed).
-    let mut owner = vec![u32::MAX; bw * bh];
-    let mut queue = VecDeque::new();
-    for (rank, &k) in big.iter().enumerate() {
-        for &i in &cores[k] {
-            owner[i] = rank as u32;
-            queue.push_back(i);
+        if roots.is_empty() {
+            parent[i] = i as u32;
+            peak_of[i] = i as u32;
+            continue;
         }
-    }
-    while let Some(i) = queue.pop_front() {
-        for k in neighbours4(i, bw) {
-            if dist[k] > 0 && owner[k] == u32::MAX {
-                owner[k] = owner[i];
-                queue.push_back(k);
+        // The elder basin (highest peak, then lowest peak index) survives.
+        roots.sort_unstable_by(|&a, &b| {
+            let (pa, pb) = (peak_of[a] as usize, peak_of[b] as usize);
+            dist[pb].cmp(&dist[pa]).then(pa.cmp(&pb))
+        });
+        let survivor = roots[0];
+        parent[i] = survivor as u32;
+        let saddle = dist[i];
+        for &r in &roots[1..] {
+            let p = peak_of[r] as usize;
+            let depth = dist[p] - saddle;
+            if depth >= min_depth && f64::from(depth) >= fraction * f64::from(dist[p]) {
+                candidates.push((dist[p], p));
             }
+            parent[r] = survivor as u32;
         }
     }
-    // Diagonal-only connections left unassigned by the 4-growth go to any 8-neighbour's owner.
-    let mut parts: Vec<Vec<u32>> = vec![Vec::new(); big.len()];
-    for &c in cells {
-        let i = local(c);
-        let mut o = owner[i];
-        if o == u32::MAX {
-            o = neighbours8(i, bw)
-                .map(|k| owner[k])
-                .find(|&v| v != u32::MAX)
-                .unwrap_or(0);
-        }
-        parts[o as usize].push(c);
+    if let Some(&top) = order.first() {
+        candidates.push((u32::MAX, top));
     }
-    parts
-        .into_iter()
-        .filter(|p| !p.is_empty())
-        .map(|cells| Instance { cells, split: true })
-        .collect()
+    candidates.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    let min_sep2 = config.min_peak_separation_cells.max(0.0).powi(2);
+    let mut peaks: Vec<usize> = Vec::new();
+    for (_, p) in candidates {
+        let (px, py) = ((p % bw) as f64, (p / bw) as f64);
+        let far = peaks.iter().all(|&q| {
+            let (qx, qy) = ((q % bw) as f64, (q / bw) as f64);
+            (px - qx).powi(2) + (py - qy).powi(2) >= min_sep2
+        });
+        if far {
+            peaks.push(p);
+        }
+    }
+    peaks
 }
 
 /// The 8 neighbours of an interior cell of a box `bw` wide (callers keep a 1-cell margin).
@@ -280,11 +444,6 @@ fn neighbours8(i: usize, bw: usize) -> impl Iterator<Item = usize> {
         i + bw + 1,
     ]
     .into_iter()
-}
-
-/// The 4 neighbours of an interior cell of a box `bw` wide.
-fn neighbours4(i: usize, bw: usize) -> impl Iterator<Item = usize> {
-    [i - bw, i - 1, i + 1, i + bw].into_iter()
 }
 
 #[cfg(test)]

@@ -182,12 +182,15 @@ impl SpacerExtractor {
             let instances = components::split_component(comp, w, &config.split);
             stats.split_extra += instances.len().saturating_sub(1) as u32;
             for inst in instances {
-                let area_px = (inst.cells.len() as u64 * cell_area).min(u64::from(u32::MAX)) as u32;
+                let cells_area: f64 = inst.shares.iter().map(|&s| f64::from(s)).sum();
+                let area_px = (cells_area * cell_area as f64)
+                    .round()
+                    .min(f64::from(u32::MAX)) as u32;
                 if area_px < config.min_area_px {
                     stats.too_small += 1;
                     continue;
                 }
-                let (centroid_px, score) = centroid(seg, &inst.cells, config.weighting);
+                let (centroid_px, score) = centroid(seg, &inst, config.weighting);
                 let support_px =
                     support::conductor_pixels_within(seg, &centroid_px, config.filter_radius_px);
                 let supported = support_px >= config.min_conductor_px;
@@ -221,35 +224,38 @@ impl SpacerExtractor {
     }
 }
 
-/// Weighted centroid (input pixels) and mean probability of a set of cells.
+/// Weighted centroid (input pixels) and mean probability of an instance's cells (each cell
+/// counted by its share).
 fn centroid(
     seg: &SegmentationOutput,
-    cells: &[u32],
+    inst: &Instance,
     weighting: CentroidWeighting,
 ) -> (Vector2<f64>, f64) {
     let w = seg.out_width as usize;
-    let (mut sw, mut sx, mut sy, mut sp) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for &c in cells {
+    let (mut sw, mut sx, mut sy, mut sp, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (&c, &share) in inst.cells.iter().zip(&inst.shares) {
         let c = c as usize;
+        let share = f64::from(share);
         let p = f64::from(seg.spacer_prob[c]) / 255.0;
-        sp += p;
-        let weight = match weighting {
-            CentroidWeighting::Area => 1.0,
-            // A spacer-class cell always has some probability; keep a floor so a cell the
-            // network labelled spacer is never weightless.
-            CentroidWeighting::Probability => p.max(1.0 / 255.0),
-        };
+        sp += share * p;
+        n += share;
+        let weight = share
+            * match weighting {
+                CentroidWeighting::Area => 1.0,
+                // A spacer-class cell always has some probability; keep a floor so a cell the
+                // network labelled spacer is never weightless.
+                CentroidWeighting::Probability => p.max(1.0 / 255.0),
+            };
         sw += weight;
         sx += weight * (c % w) as f64;
         sy += weight * (c / w) as f64;
     }
     let s = f64::from(seg.stride);
     let half = (s - 1.0) / 2.0;
-    let n = cells.len().max(1) as f64;
     let (cx, cy) = if sw > 0.0 {
         (sx / sw, sy / sw)
     } else {
         (0.0, 0.0)
     };
-    (Vector2::new(s * cx + half, s * cy + half), sp / n)
+    (Vector2::new(s * cx + half, s * cy + half), sp / n.max(1e-9))
 }
