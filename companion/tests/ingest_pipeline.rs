@@ -253,7 +253,7 @@ async fn pipeline_solver_in_the_service_loop_reads_out_every_span() {
         // Debounce (one solve interval) + a solve of the whole survey so far, with slack for a
         // loaded debug build.
         assert!(
-            latency < SOLVE_INTERVAL + Duration::from_secs(20),
+            latency < SOLVE_INTERVAL + Duration::from_secs(5),
             "{latency:?}"
         );
     }
