@@ -57,6 +57,30 @@ pub struct SpanCoord {
     pub length_m: f64,
 }
 
+/// The physical corridor of a span's conductors, for gating candidate spacer positions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorridorGate {
+    /// Allowed distance beyond a span's towers, metres.
+    pub margin_m: f64,
+    /// Largest horizontal distance from the span's tower line, metres.
+    pub max_across_m: f64,
+    /// Largest sag as a fraction of the span length (the lower edge of the height window).
+    pub max_sag_fraction: f64,
+    /// Slack above the highest attachment chord and below the most sagged curve, metres.
+    pub height_margin_m: f64,
+}
+
+impl Default for CorridorGate {
+    fn default() -> Self {
+        Self {
+            margin_m: 10.0,
+            max_across_m: 15.0,
+            max_sag_fraction: 0.08,
+            height_margin_m: 2.0,
+        }
+    }
+}
+
 /// Why a ledger could not be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LedgerError {
@@ -415,6 +439,61 @@ impl LedgerEnu {
             .min_by(|x, y| x.across_m.abs().total_cmp(&y.across_m.abs()))
     }
 
+    /// Vertical window `(low_m, high_m)` (ENU up) a conductor of span `span` can occupy at `along_m` from its
+    /// first tower, from the ledger's attachment heights: from `margin_m` above the highest phase's
+    /// attachment chord down to `margin_m` below the lowest phase's chord sagged by `max_sag_fraction` of the
+    /// span length at mid-span (a parabola through the attachments). `None` when either tower lists no
+    /// attachment height (the window is unknown) or the span does not exist.
+    pub fn height_window_m(
+        &self,
+        span: usize,
+        along_m: f64,
+        max_sag_fraction: f64,
+        margin_m: f64,
+    ) -> Option<(f64, f64)> {
+        let (a, b) = self.span_towers(span)?;
+        let (_, length_m) = self.span_axis(span)?;
+        if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
+            return None;
+        }
+        let u = (along_m / length_m).clamp(0.0, 1.0);
+        let chord = |ha: f64, hb: f64| (a.ground_m.z + ha) * (1.0 - u) + (b.ground_m.z + hb) * u;
+        let (mut low, mut high) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (i, (_, ha)) in a.attach_heights_m.iter().enumerate() {
+            // The same phase at the far tower: by name, else by position.
+            let hb = b
+                .attach_heights_m
+                .iter()
+                .find(|(n, _)| *n == a.attach_heights_m[i].0)
+                .or_else(|| b.attach_heights_m.get(i))
+                .map_or(*ha, |(_, h)| *h);
+            let c = chord(*ha, hb);
+            high = high.max(c);
+            low = low.min(c - 4.0 * max_sag_fraction * length_m * u * (1.0 - u));
+        }
+        Some((low - margin_m, high + margin_m))
+    }
+
+    /// The span whose physical corridor contains `p_m` ([`CorridorGate`]): within the span's extent (plus the
+    /// margin), horizontally near its tower line and, where the ledger has attachment heights, inside the
+    /// [`LedgerEnu::height_window_m`]. Of several, the horizontally closest.
+    pub fn corridor_coord(&self, p_m: &Vector3<f64>, gate: &CorridorGate) -> Option<SpanCoord> {
+        (1..=self.n_spans())
+            .filter_map(|s| self.span_coord(s, p_m))
+            .filter(|c| c.along_m >= -gate.margin_m && c.along_m <= c.length_m + gate.margin_m)
+            .filter(|c| c.across_m.abs() <= gate.max_across_m)
+            .filter(|c| {
+                self.height_window_m(
+                    c.span,
+                    c.along_m,
+                    gate.max_sag_fraction,
+                    gate.height_margin_m,
+                )
+                .is_none_or(|(lo, hi)| p_m.z >= lo && p_m.z <= hi)
+            })
+            .min_by(|x, y| x.across_m.abs().total_cmp(&y.across_m.abs()))
+    }
+
     /// Horizontal distance along the whole line (the polyline of towers) of the point's projection onto the
     /// nearest span, metres; used to order cameras along the line.
     pub fn chainage_m(&self, p_m: &Vector3<f64>) -> f64 {
@@ -477,6 +556,56 @@ mod tests {
         assert!(
             enu.assign_span(&Vector3::new(len / 2.0, 200.0, 0.0), 5.0, 30.0)
                 .is_none()
+        );
+    }
+
+    #[test]
+    fn corridor_height_window_follows_the_attachments() {
+        let tower = |x: f64, z: f64, h: &[(&str, f64)]| TowerEnu {
+            id: format!("T{x}"),
+            ground_m: Vector3::new(x, 0.0, z),
+            attach_heights_m: h.iter().map(|(n, v)| ((*n).to_owned(), *v)).collect(),
+        };
+        let enu = LedgerEnu {
+            towers: vec![
+                tower(0.0, 0.0, &[("L", 30.0), ("R", 32.0)]),
+                tower(400.0, 40.0, &[("L", 30.0), ("R", 32.0)]),
+                tower(800.0, 40.0, &[]),
+            ],
+        };
+        // Mid-span 1: chords at 50 (L) and 52 (R); lowest allowed 50 − 0.08·400 = 18; 2 m margins.
+        let (lo, hi) = enu.height_window_m(1, 200.0, 0.08, 2.0).unwrap();
+        assert!(
+            (lo - 16.0).abs() < 1e-9 && (hi - 54.0).abs() < 1e-9,
+            "{lo} {hi}"
+        );
+        // At the towers the window closes on the attachments.
+        let (lo, hi) = enu.height_window_m(1, 0.0, 0.08, 2.0).unwrap();
+        assert!(
+            (lo - 28.0).abs() < 1e-9 && (hi - 34.0).abs() < 1e-9,
+            "{lo} {hi}"
+        );
+        // Span 2's far tower lists no heights: no window, only the plan gates apply.
+        assert_eq!(enu.height_window_m(2, 100.0, 0.08, 2.0), None);
+        let gate = CorridorGate::default();
+        assert_eq!(
+            enu.corridor_coord(&Vector3::new(200.0, 0.0, 40.0), &gate)
+                .map(|c| c.span),
+            Some(1)
+        );
+        // Below the most sagged conductor (a ground clutter ghost) or above the chords: rejected.
+        assert_eq!(
+            enu.corridor_coord(&Vector3::new(200.0, 0.0, 10.0), &gate),
+            None
+        );
+        assert_eq!(
+            enu.corridor_coord(&Vector3::new(200.0, 0.0, 60.0), &gate),
+            None
+        );
+        assert_eq!(
+            enu.corridor_coord(&Vector3::new(600.0, 0.0, -100.0), &gate)
+                .map(|c| c.span),
+            Some(2)
         );
     }
 

@@ -9,6 +9,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
 
+use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
 use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
 use crate::ba::survey::{PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
 use crate::ba::{BundleModel, BundleState, Observation, RobustLoss, SolverOptions, solve};
@@ -124,6 +125,8 @@ pub struct SolveConfig {
     pub min_score: f64,
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
+    /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
+    pub require_conductor_support: bool,
     /// Triangulation gate: smallest angle between two rays of a track, degrees.
     pub min_ray_angle_deg: f64,
     /// Triangulation gate: smallest depth in front of every camera, metres.
@@ -139,6 +142,14 @@ pub struct SolveConfig {
     pub association_gate_px: f64,
     /// A gap across the span wider than this separates two phases, metres.
     pub phase_gap_m: f64,
+    /// Largest sag as a fraction of the span length (the corridor's height window and the curve gate).
+    pub max_sag_fraction: f64,
+    /// Curve gate: largest vertical distance of a spacer from its phase's conductor curve, metres.
+    pub curve_tolerance_m: f64,
+    /// Curve gate: largest lateral distance of a spacer from its phase's median offset, metres.
+    pub phase_half_width_m: f64,
+    /// Curve gate: spacers of one phase closer than this along the span are one spacer, metres.
+    pub min_spacer_separation_m: f64,
     /// σ of the prior on the boresight correction (about zero), degrees.
     pub sigma_boresight_deg: f64,
     /// σ of the prior on focal length and principal point, pixels.
@@ -160,6 +171,7 @@ impl Default for SolveConfig {
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
             drop_border: false,
+            require_conductor_support: true,
             min_ray_angle_deg: 2.0,
             min_depth_m: 1.0,
             max_reprojection_px: 8.0,
@@ -167,6 +179,10 @@ impl Default for SolveConfig {
             association_gate_m: 1.5,
             association_gate_px: 40.0,
             phase_gap_m: 2.5,
+            max_sag_fraction: CurveGateConfig::default().max_sag_fraction,
+            curve_tolerance_m: CurveGateConfig::default().tolerance_m,
+            phase_half_width_m: CurveGateConfig::default().phase_half_width_m,
+            min_spacer_separation_m: CurveGateConfig::default().min_separation_m,
             sigma_boresight_deg: 3.0,
             sigma_calibration_px: 30.0,
             min_views: 3,
@@ -226,6 +242,10 @@ pub struct SolveStats {
     pub n_associated: usize,
     /// Tracks dropped by the gates.
     pub n_tracks_rejected: usize,
+    /// Tracks dropped by the conductor-curve gate (off every phase curve, or beyond the ledger's phases).
+    pub n_tracks_off_curve: usize,
+    /// Tracks merged into another track of the same spacer by the curve gate.
+    pub n_tracks_merged: usize,
     /// Bundle-adjustment iterations.
     pub ba_iterations: usize,
     /// Cost before adjustment (½ Σ ρ of whitened residuals, priors included).
@@ -320,7 +340,9 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         for (d, det) in kf.detections.iter().enumerate() {
             let usable = det.score >= cfg.min_score
                 && det.centroid_px.iter().all(|v| v.is_finite())
-                && !(cfg.drop_border && det.flags & detection_flags::BORDER != 0);
+                && !(cfg.drop_border && det.flags & detection_flags::BORDER != 0)
+                && !(cfg.require_conductor_support
+                    && det.flags & detection_flags::CONDUCTOR_SUPPORT == 0);
             if usable {
                 dets.push(det.centroid_px);
                 idx.push(d);
@@ -401,6 +423,7 @@ fn solve_round(
         max_plane_offset_m: cfg.max_plane_offset_m,
         assign_gate_px: cfg.association_gate_px,
         min_views: cfg.min_views,
+        max_sag_fraction: cfg.max_sag_fraction,
         ..AssociationConfig::default()
     };
     let assoc = associate(&camera, frames, &input.ledger, &assoc_cfg).map_err(|e| match e {
@@ -442,6 +465,8 @@ fn solve_round(
             Err(_) => rejected += 1,
         }
     }
+    let (tracks, n_off_curve, n_merged) = gate_on_curves(input, cfg, frames, tracks);
+    rejected += n_off_curve;
     if tracks.is_empty() {
         return Err(SolveError::NoTracks {
             rejected: rejected + assoc.seeds.saturating_sub(assoc.tracks.len()),
@@ -639,6 +664,8 @@ fn solve_round(
         n_detections,
         n_associated: n_obs,
         n_tracks_rejected: rejected,
+        n_tracks_off_curve: n_off_curve,
+        n_tracks_merged: n_merged,
         ba_iterations: first.iterations + second.iterations,
         initial_cost: first.initial_cost,
         final_cost: second.final_cost,
@@ -659,8 +686,70 @@ fn solve_round(
     })
 }
 
+/// The conductor-curve gate on the triangulated tracks: drops tracks off every phase curve (or beyond the
+/// ledger's phase count) and merges tracks of one spacer (members of keyframes the kept track lacks join
+/// it). Returns the kept tracks, the number dropped and the number merged.
+fn gate_on_curves(
+    input: &SurveyInput,
+    cfg: &SolveConfig,
+    frames: &[FrameDetections],
+    tracks: Vec<TrackFit>,
+) -> (Vec<TrackFit>, usize, usize) {
+    let cands: Vec<Candidate> = tracks
+        .iter()
+        .map(|(span, members, p)| {
+            let c = input.ledger.span_coord(*span, p);
+            Candidate {
+                span: *span,
+                along_m: c.map_or(f64::NAN, |c| c.along_m),
+                across_m: c.map_or(f64::NAN, |c| c.across_m),
+                up_m: p.z,
+                weight: members.len() as f64,
+            }
+        })
+        .collect();
+    let gate = CurveGateConfig {
+        tolerance_m: cfg.curve_tolerance_m,
+        phase_half_width_m: cfg.phase_half_width_m,
+        max_sag_fraction: cfg.max_sag_fraction,
+        min_separation_m: cfg.min_spacer_separation_m,
+        min_support: cfg.min_views.max(3),
+        ..CurveGateConfig::default()
+    };
+    let verdict = curve_gate(&cands, &input.ledger, &gate);
+    let mut extra: Vec<Vec<(usize, usize)>> = vec![Vec::new(); tracks.len()];
+    let (mut off, mut merged) = (0, 0);
+    for (i, v) in verdict.iter().enumerate() {
+        match v {
+            Verdict::OffCurve => off += 1,
+            Verdict::MergeInto { into } => {
+                merged += 1;
+                extra[*into].extend(tracks[i].1.iter().copied());
+            }
+            Verdict::Keep { .. } => {}
+        }
+    }
+    let mut kept = Vec::new();
+    for (i, (t, v)) in tracks.into_iter().zip(&verdict).enumerate() {
+        if let Verdict::Keep { .. } = v {
+            let (span, mut members, p) = t;
+            for m in std::mem::take(&mut extra[i]) {
+                let seen = members.iter().any(|(f, _)| *f == m.0);
+                // A merged observation must still see the kept point in front of its camera.
+                if !seen && frames[m.0].pose.to_camera(&p).z >= cfg.min_depth_m {
+                    members.push(m);
+                }
+            }
+            members.sort_unstable();
+            kept.push((span, members, p));
+        }
+    }
+    (kept, off, merged)
+}
+
 /// Split each span's spacers into phases by their across-span offset (a gap wider than `gap_m` starts a new
-/// phase), number them left to right, name them from the ledger when the counts agree, and sort.
+/// phase, at most as many phases as the ledger names), number them left to right, name them from the ledger
+/// when the counts agree, and sort.
 fn assign_phases(spacers: &mut [SpacerEstimate], ledger: &LedgerEnu, gap_m: f64) {
     spacers.sort_by(|a, b| {
         a.span
@@ -674,14 +763,24 @@ fn assign_phases(spacers: &mut [SpacerEstimate], ledger: &LedgerEnu, gap_m: f64)
         while j < spacers.len() && spacers[j].span == span {
             j += 1;
         }
+        let names = ledger.phase_names(span);
+        // Gaps wider than `gap_m` split phases; with phase names in the ledger, only its phase count − 1
+        // widest gaps do.
+        let mut gaps: Vec<(f64, usize)> = (i + 1..j)
+            .map(|k| (spacers[k].across_span_m - spacers[k - 1].across_span_m, k))
+            .filter(|(g, _)| *g > gap_m)
+            .collect();
+        if !names.is_empty() {
+            gaps.sort_by(|a, b| b.0.total_cmp(&a.0));
+            gaps.truncate(names.len() - 1);
+        }
         let mut phase = 0;
-        for k in i..j {
-            if k > i && spacers[k].across_span_m - spacers[k - 1].across_span_m > gap_m {
+        for (k, s) in spacers.iter_mut().enumerate().take(j).skip(i) {
+            if gaps.iter().any(|(_, at)| *at == k) {
                 phase += 1;
             }
-            spacers[k].phase = phase;
+            s.phase = phase;
         }
-        let names = ledger.phase_names(span);
         if names.len() == phase + 1 {
             for s in &mut spacers[i..j] {
                 s.phase_name = Some(names[s.phase].clone());

@@ -103,6 +103,103 @@ fn bundle_adjustment_recovers_spacers_and_beats_raw_priors() {
     );
 }
 
+/// Share of false detections in a scene: its detections less those of the same scene without false ones.
+fn false_share(scene: &geometry_scene::Scene, p: &SceneParams) -> f64 {
+    let total: usize = scene
+        .input
+        .keyframes
+        .iter()
+        .map(|k| k.detections.len())
+        .sum();
+    let clean = generate(&SceneParams {
+        false_per_frame: 0.0,
+        conductor_false_per_frame: 0.0,
+        ..p.clone()
+    });
+    let real: usize = clean
+        .input
+        .keyframes
+        .iter()
+        .map(|k| k.detections.len())
+        .sum();
+    (total - real) as f64 / total as f64
+}
+
+#[test]
+fn association_survives_clutter_and_conductor_false_detections() {
+    // Two phases in view; random clutter (half with conductor support) and false detections on the
+    // conductors themselves, for three seeds and two false-detection levels.
+    for (seed, clutter, on_conductor) in [(3, 1.0, 0.3), (5, 1.0, 0.6), (11, 2.0, 1.0)] {
+        let p = SceneParams {
+            false_per_frame: clutter,
+            conductor_false_per_frame: on_conductor,
+            seed,
+            ..SceneParams::small()
+        };
+        let scene = generate(&p);
+        let share = false_share(&scene, &p);
+        let sol = solve_survey(&scene.input, &SolveConfig::default()).unwrap();
+        let m = matches(&sol, &scene.truth);
+        let worst = m.iter().map(|x| x.2).fold(0.0, f64::max);
+        println!(
+            "seed {seed}: {:.0} % false detections, {} spacers (truth {}), worst error {worst:.3} m, \
+             {} off-curve, {} merged",
+            100.0 * share,
+            sol.spacers.len(),
+            scene.truth.len(),
+            sol.stats.n_tracks_off_curve,
+            sol.stats.n_tracks_merged
+        );
+        assert!(share > 0.05, "seed {seed}: only {share} false");
+        assert_eq!(
+            sol.spacers.len(),
+            scene.truth.len(),
+            "seed {seed}: {:?}",
+            sol.stats
+        );
+        let mut seen: Vec<usize> = m.iter().map(|x| x.1).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(
+            seen.len(),
+            scene.truth.len(),
+            "seed {seed}: a spacer found twice"
+        );
+        assert!(worst < 0.1, "seed {seed}: worst spacer error {worst} m");
+        for &(i, j, _) in &m {
+            let s = &sol.spacers[i];
+            assert_eq!((s.span, s.phase), (scene.truth[j].0, scene.truth[j].1));
+        }
+    }
+}
+
+#[test]
+fn unsupported_detections_are_ignored_unless_configured() {
+    let p = SceneParams {
+        false_per_frame: 2.0,
+        seed: 21,
+        ..SceneParams::small()
+    };
+    let scene = generate(&p);
+    let strict = solve_survey(&scene.input, &SolveConfig::default()).unwrap();
+    let loose = solve_survey(
+        &scene.input,
+        &SolveConfig {
+            require_conductor_support: false,
+            ..SolveConfig::default()
+        },
+    )
+    .unwrap();
+    // Unsupported clutter is not even considered by default.
+    assert!(
+        strict.stats.n_detections < loose.stats.n_detections,
+        "{} vs {}",
+        strict.stats.n_detections,
+        loose.stats.n_detections
+    );
+    assert_eq!(strict.spacers.len(), scene.truth.len());
+}
+
 #[test]
 fn bad_input_is_a_clear_error() {
     let scene = generate(&SceneParams {

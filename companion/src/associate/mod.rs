@@ -4,8 +4,10 @@
 //! 2. Epipolar gating, pairwise: for keyframe pairs within a window along the flight, rays of the two frames
 //!    whose closest approach is within `gate_m`, whose angle reaches `min_ray_angle_deg`, that meet in front of
 //!    both cameras and inside a span's corridor of the tower ledger (near a vertical tower-to-tower plane,
-//!    within the span) vote with their closest-approach midpoint. Ghost intersections of rays of different
-//!    spacers scatter; a real spacer collects a vote from almost every pair of frames that saw it.
+//!    within the span, and inside the height window between the ledger's attachment chords and the most
+//!    sagged conductor the span can carry) vote with their closest-approach midpoint. Ghost intersections
+//!    of rays of different spacers scatter; a real spacer collects a vote from almost every pair of frames
+//!    that saw it.
 //! 3. Votes are clustered on a spatial hash; dense clusters become track seeds (a predicted position from a first
 //!    triangulation), strongest first.
 //! 4. Detections join the seed whose cluster they voted into most (then, for keyframes that cast no vote, the
@@ -16,13 +18,15 @@
 //!    votes an attitude bias pulls apart) are merged.
 //! 6. Tracks are ordered by span, then by position along the conductor.
 
+pub mod curve_gate;
+
 use std::collections::HashMap;
 
 use nalgebra::{Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
 
 use crate::geometry::{Pose, project_with_jacobian, ray_angle_rad};
-use crate::ledger::LedgerEnu;
+use crate::ledger::{CorridorGate, LedgerEnu};
 
 /// One keyframe's pose prior and detections.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +62,22 @@ pub struct AssociationConfig {
     pub min_views: usize,
     /// Seeds closer than this with no keyframe in common are one spacer seen from different passes, metres.
     pub merge_radius_m: f64,
+    /// Largest sag as a fraction of the span length: votes below the most sagged conductor are ghosts.
+    pub max_sag_fraction: f64,
+    /// Slack of the height window about the ledger's attachment chords, metres.
+    pub height_margin_m: f64,
+}
+
+impl AssociationConfig {
+    /// The corridor gate of votes and seeds.
+    pub fn corridor(&self) -> CorridorGate {
+        CorridorGate {
+            margin_m: self.span_margin_m,
+            max_across_m: self.max_plane_offset_m,
+            max_sag_fraction: self.max_sag_fraction,
+            height_margin_m: self.height_margin_m,
+        }
+    }
 }
 
 impl Default for AssociationConfig {
@@ -74,6 +94,8 @@ impl Default for AssociationConfig {
             min_votes: 4,
             min_views: 3,
             merge_radius_m: 3.0,
+            max_sag_fraction: CorridorGate::default().max_sag_fraction,
+            height_margin_m: CorridorGate::default().height_margin_m,
         }
     }
 }
@@ -175,6 +197,8 @@ pub fn associate(
         ("cluster_radius_m", cfg.cluster_radius_m),
         ("assign_gate_px", cfg.assign_gate_px),
         ("max_plane_offset_m", cfg.max_plane_offset_m),
+        ("max_sag_fraction", cfg.max_sag_fraction),
+        ("height_margin_m", cfg.height_margin_m),
     ] {
         if v.is_nan() || v <= 0.0 || v.is_infinite() {
             return Err(AssociateError::BadParameter { name });
@@ -203,6 +227,7 @@ pub fn associate(
     }
     // 2. Pairwise votes.
     let min_angle = cfg.min_ray_angle_deg.to_radians();
+    let corridor = cfg.corridor();
     let mut votes: Vec<Vector3<f64>> = Vec::new();
     let mut voters: Vec<[(usize, usize); 2]> = Vec::new();
     for fi in 0..rays.len() {
@@ -218,10 +243,7 @@ pub fn associate(
                     if dist > cfg.gate_m || s < cfg.min_depth_m || t < cfg.min_depth_m {
                         continue;
                     }
-                    if ledger
-                        .assign_span(&m, cfg.span_margin_m, cfg.max_plane_offset_m)
-                        .is_none()
-                    {
+                    if ledger.corridor_coord(&m, &corridor).is_none() {
                         continue;
                     }
                     votes.push(m);
@@ -370,8 +392,7 @@ pub fn associate(
             continue;
         }
         m.sort_unstable();
-        let Some(coord) = ledger.assign_span(seed, cfg.span_margin_m, cfg.max_plane_offset_m)
-        else {
+        let Some(coord) = ledger.corridor_coord(seed, &corridor) else {
             continue;
         };
         tracks.push(Track {

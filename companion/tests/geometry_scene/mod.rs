@@ -6,7 +6,7 @@
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use sagscope_companion::ledger::{LedgerEnu, TowerEnu};
-use sagscope_companion::solve::{Detection, FixType, Keyframe, SurveyInput};
+use sagscope_companion::solve::{Detection, FixType, Keyframe, SurveyInput, detection_flags};
 use sagscope_protocol::camera::CameraModel;
 
 /// SplitMix64 with Box–Muller: small, seeded, reproducible.
@@ -54,6 +54,9 @@ pub struct SceneParams {
     /// Constant bias of every reported attitude, rotation vector in the camera frame, radians.
     pub attitude_bias_rad: Vector3<f64>,
     pub false_per_frame: f64,
+    /// False detections per frame lying on a conductor (random points of a phase's curve, projected): the
+    /// segmenter's typical false positive, which epipolar gating along the line cannot reject.
+    pub conductor_false_per_frame: f64,
     pub seed: u64,
 }
 
@@ -80,6 +83,7 @@ impl SceneParams {
                 0.3f64.to_radians(),
             ),
             false_per_frame: 0.3,
+            conductor_false_per_frame: 0.0,
             seed: 7,
         }
     }
@@ -177,7 +181,7 @@ pub fn generate(p: &SceneParams) -> Scene {
                             centroid_px: noisy,
                             score: 0.9,
                             area_px: 400,
-                            flags: 0,
+                            flags: detection_flags::CONDUCTOR_SUPPORT,
                         });
                     }
                 }
@@ -187,8 +191,41 @@ pub fn generate(p: &SceneParams) -> Scene {
                     centroid_px: Vector2::new(rng.uniform() * 3839.0, rng.uniform() * 2159.0),
                     score: 0.6,
                     area_px: 150,
-                    flags: 0,
+                    // Half of the clutter happens to have conductor pixels nearby.
+                    flags: if rng.uniform() < 0.5 {
+                        detection_flags::CONDUCTOR_SUPPORT
+                    } else {
+                        0
+                    },
                 });
+            }
+            // Conductor-borne false detections: Poisson-ish count, points of a random phase's curve in view.
+            let mut budget = p.conductor_false_per_frame;
+            while budget > 0.0 {
+                let take = rng.uniform() < budget.min(1.0);
+                budget -= 1.0;
+                if !take {
+                    continue;
+                }
+                let phase = (rng.next_u64() % p.phase_offsets_m.len() as u64) as usize;
+                // Within ±25 m along the line of the camera, on the conductor.
+                let e_c = (centre.x + (rng.uniform() - 0.5) * 50.0).clamp(0.0, total_m);
+                let s = e_c % p.span_length_m;
+                let u = s / p.span_length_m;
+                let x = Vector3::new(
+                    e_c,
+                    -p.phase_offsets_m[phase],
+                    p.attach_height_m - 4.0 * p.sag_m * u * (1.0 - u),
+                );
+                let pc = truth_q.inverse_transform_vector(&(x - centre));
+                if let Some(px) = camera.project(&pc).filter(|px| camera.contains(*px)) {
+                    detections.push(Detection {
+                        centroid_px: px + Vector2::new(rng.normal(), rng.normal()) * p.sigma_px,
+                        score: 0.8,
+                        area_px: 300,
+                        flags: detection_flags::CONDUCTOR_SUPPORT,
+                    });
+                }
             }
             // Shuffle the order so association cannot rely on it.
             for k in (1..detections.len()).rev() {
