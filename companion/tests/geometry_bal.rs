@@ -1,7 +1,9 @@
 //! The bundle adjuster on real BAL data (Snavely camera), checked against Ceres Solver's results.
 //!
-//! `dubrovnik-3-7` runs in every test build; `problem-49-7776` (the acceptance target, final cost ≤ 1.3345e4)
-//! runs in about a second in release but longer in debug, so it is `#[ignore]`d here and also run by the bench:
+//! `dubrovnik-3-7` runs in every test build. On `problem-49-7776` every build runs the first 5 iterations
+//! (about 1.3 s in debug) against Ceres' cost after 5 iterations; the full solve to the acceptance target
+//! (final cost ≤ 1.3345e4, 32 iterations) takes 1.85 s in release but 8.0 s in debug (measured, dev profile
+//! with opt-level 1), so it is `#[ignore]`d here and run by the geometry bench and by
 //! `cargo test -p sagscope-companion --release --test geometry_bal -- --ignored`.
 
 use std::path::PathBuf;
@@ -39,6 +41,23 @@ fn dubrovnik_3_7_converges() {
 #[test]
 fn missing_file_is_an_error() {
     assert!(solve_file(data("no-such-file.txt"), &BalOptions::default()).is_err());
+}
+
+/// Ceres 2.1 (LM, Schur, one thread) is at 1.33888e+04 after 5 iterations; ours measured 1.33887e+04.
+#[test]
+fn problem_49_7776_first_five_iterations_match_ceres() {
+    let text = std::fs::read_to_string(data("problem-49-7776-pre.txt")).expect("BAL file present");
+    let mut problem = BalProblem::parse(&text).unwrap();
+    let opts = BalOptions {
+        max_iterations: 5,
+        function_tolerance: 0.0,
+        ..BalOptions::default()
+    };
+    let report = solve_problem(&mut problem, &opts).unwrap();
+    println!("{report}");
+    assert_eq!(report.iterations, 5, "{report}");
+    assert!((report.initial_cost - 8.509125e5).abs() < 1.0, "{report}");
+    assert!(report.final_cost <= 1.33889e4, "{report}");
 }
 
 #[test]
