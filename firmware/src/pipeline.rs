@@ -19,7 +19,7 @@ use crate::frame::CapturedFrame;
 use crate::keyframe::{Decision, KeyframeSelector};
 use crate::session::{SessionFile, SessionState, new_session_id};
 use crate::source::{FrameSource, SourceError};
-use crate::spacers::SpacerExtractor;
+use crate::spacers::{SpacerDetection, SpacerExtractor};
 use crate::telemetry::pose::{autopilot_time_us, camera_pose_at, vehicle_geodetic_at};
 use crate::telemetry::{CameraPose, PoseUnavailable, SharedTelemetry};
 use crate::uplink::{DatagramLink, SpoolError, SpoolStats, Uplink, UplinkStats};
@@ -95,6 +95,15 @@ pub struct Counters {
     pub detect_ns: AtomicU64,
     /// Nanoseconds spent processing keyframes (detector + extraction + packets).
     pub keyframe_ns: AtomicU64,
+    /// Gauge: unacknowledged messages in the spool (set by the uplink thread every loop).
+    pub spool_depth: AtomicU64,
+    /// Gauge: messages held by the reliability sender.
+    pub uplink_in_flight: AtomicU64,
+    /// Gauge: spooled messages waiting for room in the sender.
+    pub uplink_waiting: AtomicU64,
+    /// Gauge: frames and messages queued between the threads (frame queue + uplink queue
+    /// are bounded channels; this is the uplink queue's high-water mark).
+    pub uplink_queue_max: AtomicU64,
 }
 
 fn add(c: &AtomicU64, n: u64) {
@@ -156,6 +165,10 @@ pub struct CountersSnapshot {
     pub tiles_skipped: u64,
     pub detect_ns: u64,
     pub keyframe_ns: u64,
+    pub spool_depth: u64,
+    pub uplink_in_flight: u64,
+    pub uplink_waiting: u64,
+    pub uplink_queue_max: u64,
 }
 
 impl Counters {
@@ -184,6 +197,10 @@ impl Counters {
             tiles_skipped: get(&self.tiles_skipped),
             detect_ns: get(&self.detect_ns),
             keyframe_ns: get(&self.keyframe_ns),
+            spool_depth: get(&self.spool_depth),
+            uplink_in_flight: get(&self.uplink_in_flight),
+            uplink_waiting: get(&self.uplink_waiting),
+            uplink_queue_max: get(&self.uplink_queue_max),
         }
     }
 
@@ -229,8 +246,18 @@ pub fn run<L: DatagramLink + 'static>(
     link: L,
     shutdown: Arc<AtomicBool>,
 ) -> Result<RunReport, RunError> {
+    run_with_counters(config, io, link, shutdown, Arc::new(Counters::default()))
+}
+
+/// [`run`] with counters the caller can watch while it runs (monitoring, the soak harness).
+pub fn run_with_counters<L: DatagramLink + 'static>(
+    config: &OnboardConfig,
+    io: PipelineIo,
+    link: L,
+    shutdown: Arc<AtomicBool>,
+    counters: Arc<Counters>,
+) -> Result<RunReport, RunError> {
     config.validate()?;
-    let counters = Arc::new(Counters::default());
     let uplink = Uplink::open(link, &io.spool_dir, config.uplink_config())?;
     let epoch = uplink.epoch();
 
@@ -564,32 +591,10 @@ impl MainLoop<'_> {
             }
         };
         add(&c.detections_unsupported, u64::from(stats.unsupported));
-        let mut detections = Vec::with_capacity(spacers.len().min(MAX_DETECTIONS));
-        for s in &spacers {
-            if detections.len() == MAX_DETECTIONS {
-                add(&c.detections_over_limit, 1);
-                continue;
-            }
-            let mut flags = 0u8;
-            if s.in_border {
-                flags |= DETECTION_FLAG_BORDER;
-            }
-            if s.has_conductor_support {
-                flags |= DETECTION_FLAG_CONDUCTOR_SUPPORT;
-            }
-            match Detection::from_domain(
-                &s.centroid_px,
-                s.score.clamp(0.0, 1.0),
-                s.mask_area_px,
-                flags,
-            ) {
-                Ok(d) => {
-                    add(&c.detections_border, u64::from(s.in_border));
-                    detections.push(d);
-                }
-                Err(e) => tracing::debug!(error = %e, "detection out of the wire range; skipped"),
-            }
-        }
+        let wire = wire_detections(&spacers);
+        add(&c.detections_over_limit, wire.over_limit);
+        add(&c.detections_border, wire.border);
+        let detections = wire.detections;
         let seq64 = u64::from(self.frame_seq_base) + frame.index;
         let frame_seq = u32::try_from(seq64).unwrap_or(u32::MAX);
         let capture_time_us = pose.map(|p| p.time_us).unwrap_or_else(|| {
@@ -626,6 +631,58 @@ impl MainLoop<'_> {
     }
 }
 
+/// The wire detections of one keyframe: the [`MAX_DETECTIONS`] best-scored spacers (the
+/// input is sorted by descending score), flags set, out-of-range ones skipped.
+#[derive(Clone, Debug, Default)]
+pub struct WireDetections {
+    /// Detections to send.
+    pub detections: Vec<Detection>,
+    /// Spacers beyond the per-keyframe limit, not sent.
+    pub over_limit: u64,
+    /// Sent detections flagged in the border.
+    pub border: u64,
+    /// Spacers out of the wire's range, skipped.
+    pub out_of_range: u64,
+}
+
+/// Turns a frame's spacer detections into wire detections (the step between extraction and
+/// the Keyframe packet).
+pub fn wire_detections(spacers: &[SpacerDetection]) -> WireDetections {
+    let mut out = WireDetections {
+        detections: Vec::with_capacity(spacers.len().min(MAX_DETECTIONS)),
+        ..WireDetections::default()
+    };
+    for s in spacers {
+        if out.detections.len() == MAX_DETECTIONS {
+            out.over_limit += 1;
+            continue;
+        }
+        let mut flags = 0u8;
+        if s.in_border {
+            flags |= DETECTION_FLAG_BORDER;
+        }
+        if s.has_conductor_support {
+            flags |= DETECTION_FLAG_CONDUCTOR_SUPPORT;
+        }
+        match Detection::from_domain(
+            &s.centroid_px,
+            s.score.clamp(0.0, 1.0),
+            s.mask_area_px,
+            flags,
+        ) {
+            Ok(d) => {
+                out.border += u64::from(s.in_border);
+                out.detections.push(d);
+            }
+            Err(e) => {
+                out.out_of_range += 1;
+                tracing::debug!(error = %e, "detection out of the wire range; skipped");
+            }
+        }
+    }
+    out
+}
+
 fn uplink_loop<L: DatagramLink>(
     mut uplink: Uplink<L>,
     rx: Receiver<ToUplink>,
@@ -643,7 +700,9 @@ fn uplink_loop<L: DatagramLink>(
     let mut last_frames = 0u64;
     let mut drain_deadline: Option<Instant> = None;
     loop {
+        let mut drained = 0u64;
         loop {
+            drained += 1;
             match rx.try_recv() {
                 Ok(ToUplink::Reliable(p)) => {
                     uplink.submit_reliable(&p);
@@ -663,6 +722,9 @@ fn uplink_loop<L: DatagramLink>(
                 }
             }
         }
+        counters
+            .uplink_queue_max
+            .fetch_max(drained.saturating_sub(1), Ordering::Relaxed);
         let now = now_us();
         let header_interval_us = cfg.session_header_interval_ms.max(100) * 1000;
         if let Some(h) = header.lock().unwrap_or_else(|e| e.into_inner()).as_ref()
@@ -704,6 +766,10 @@ fn uplink_loop<L: DatagramLink>(
             uplink.submit_unreliable(&Packet::Status(status));
         }
         uplink.poll(now);
+        let gauge = |c: &AtomicU64, v: usize| c.store(v as u64, Ordering::Relaxed);
+        gauge(&counters.spool_depth, uplink.unacked());
+        gauge(&counters.uplink_in_flight, uplink.in_flight());
+        gauge(&counters.uplink_waiting, uplink.waiting());
         if shutdown.load(Ordering::Relaxed) {
             break;
         }

@@ -169,6 +169,11 @@ impl TelemetryBuffer {
         self.stats
     }
 
+    /// Samples held, all streams together (at most 4 × capacity).
+    pub fn held(&self) -> usize {
+        self.positions.len() + self.attitudes.len() + self.gimbals.len() + self.fixes.len()
+    }
+
     /// Newest autopilot boot time seen in any message, µs.
     pub fn newest_time_us(&self) -> Option<u64> {
         self.newest_clock_us
