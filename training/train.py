@@ -30,9 +30,11 @@ from sagseg.data import build_datasets, load_npz, soft_targets  # noqa: E402
 from sagseg.evaluate import evaluate, run_logits, session  # noqa: E402
 from sagseg.model import SagSeg, count_params, export_onnx, macs_per_input_pixel  # noqa: E402
 from sagseg.modelcard import write_model_card  # noqa: E402
-from sagseg.quantize import quantize  # noqa: E402
+from sagseg.quantize import head_conv, quantize  # noqa: E402
 
 CLASS_WEIGHTS = torch.tensor([1.0, 2.0, 3.0])
+SPACER_CROP_P = 0.7
+POST_MINUTES = 9.0
 
 
 def sha256(path: Path) -> str:
@@ -51,12 +53,13 @@ def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator):
 def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator):
     """crop×crop windows at even offsets (so the stride-2 targets stay aligned; the net sees
     every even phase of its 16-px grid, as tiles at even origins do onboard);
-    half of them centred near a spacer when the tile has one."""
+    a fraction SPACER_CROP_P of them centred near a spacer when the tile has one (spacer pixels
+    are rare: ≈ 1.4 % of the sim's tile pixels)."""
     n, h, w, _ = images.shape
     xs, ys = [], []
     for i in idx.tolist():
         cs = centres_by_tile.get(i)
-        if cs and float(torch.rand(1, generator=g)) < 0.5:
+        if cs and float(torch.rand(1, generator=g)) < SPACER_CROP_P:
             cx, cy = cs[int(torch.randint(0, len(cs), (1,), generator=g))]
             jx, jy = (torch.rand(2, generator=g) - 0.5) * crop * 0.6
             x0, y0 = int(cx + jx) - crop // 2, int(cy + jy) - crop // 2
@@ -121,6 +124,9 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
             opt.step()
             step += 1
             run += float(loss.detach())
+            if step % 500 == 0:
+                log(f"step {step} epoch {epoch} lr {lr:.2e} loss {run / (b + 1):.4f} "
+                    f"({time.time() - t0:.0f} s, {step * batch / (time.time() - t0):.1f} crops/s)")
             if time.time() - t0 > budget_s:
                 log(f"time budget reached at epoch {epoch} step {b}")
                 return dict(epochs=epoch + b / steps_per_epoch, steps=step, seconds=time.time() - t0)
@@ -157,7 +163,7 @@ def write_fixtures(fixdir: Path, test: dict, int8_path: Path, fp32_path: Path, c
     return manifest
 
 
-def write_frame_fixture(fixdir: Path, test: dict, cols: int = 4, rows: int = 2) -> dict:
+def write_frame_fixture(fixdir: Path, test: dict, cols: int = 8, rows: int = 4) -> dict:
     """A mosaic of held-out tiles with spacers, as a small 'frame' for the Rust detection test,
     with the centres of the spacers that lie wholly inside their tile."""
     has = [i for i in range(len(test["images"])) if (test["classes"][i] == 2).any()]
@@ -171,7 +177,8 @@ def write_frame_fixture(fixdir: Path, test: dict, cols: int = 4, rows: int = 2) 
         inst = test["instances"][i]
         for ti, x, y, kk in test["centres"][test["centres"][:, 0] == i]:
             m = inst == int(kk)
-            if m.sum() < 40 or m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
+            vis = test["visibility"][(test["centres"][:, 0] == i) & (test["centres"][:, 3] == kk)]
+            if m.sum() < 40 or (len(vis) and vis[0] < 0.9) or m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
                 continue
             truth.append(dict(x_px=float(x + c * t), y_px=float(y + r * t)))
     Image.fromarray(frame).save(fixdir / "frame00.png", optimize=True)
@@ -184,21 +191,25 @@ def write_frame_fixture(fixdir: Path, test: dict, cols: int = 4, rows: int = 2) 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke run: tiny data, one short epoch")
-    ap.add_argument("--source", default="auto", choices=["auto", "sim", "builtin"],
-                    help="dataset source: sagscope-sim dataset, or the built-in renderer")
     ap.add_argument("--data", type=Path, default=HERE / "data")
     ap.add_argument("--models", type=Path, default=HERE.parent / "models")
     ap.add_argument("--reuse-data", action="store_true", help="keep existing DATA/{train,test}.npz")
-    ap.add_argument("--n-train", type=int, default=3000)
-    ap.add_argument("--n-test", type=int, default=400)
+    ap.add_argument("--n-train", type=int, default=10000)
+    ap.add_argument("--n-test", type=int, default=600)
     ap.add_argument("--tile", type=int, default=256)
     ap.add_argument("--seed-train", type=int, default=20230510)
     ap.add_argument("--seed-test", type=int, default=77000001)
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--minutes", type=float, default=38.0, help="training time budget")
+    ap.add_argument("--total-minutes", type=float,
+                    help="budget of the whole command: training gets what is left after the data, "
+                         "minus POST_MINUTES for export, quantization, evaluation and the model card")
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--crop", type=int, default=128, help="training crop (multiple of 16)")
     ap.add_argument("--resume", type=Path, help="start from this state dict (fine-tuning)")
+    ap.add_argument("--export-only", action="store_true",
+                    help="no training: export, quantize, evaluate the --resume weights "
+                         "(training record from DATA/training.json)")
     ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
@@ -217,7 +228,7 @@ def main():
 
     t_start = time.time()
     if not (args.reuse_data and (args.data / "train.npz").exists()):
-        src = build_datasets(args.data, HERE.parent, args.source, args.n_train, args.n_test, args.tile,
+        src = build_datasets(args.data, HERE.parent, args.n_train, args.n_test, args.tile,
                              args.seed_train, args.seed_test)
         (args.data / "source.txt").write_text(src)
     src = (args.data / "source.txt").read_text().strip()
@@ -231,7 +242,20 @@ def main():
         log(f"resumed from {args.resume}")
     info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model))
     log(f"model: {info}")
-    tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop, args.lr)
+    if args.total_minutes:
+        args.minutes = args.total_minutes - (time.time() - t_start) / 60 - POST_MINUTES
+        log(f"training budget {args.minutes:.1f} min")
+    if args.export_only:
+        tr = json.loads((args.data / "training.json").read_text())
+    else:
+        tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
+                   args.lr)
+        if args.resume and (args.data / "training.json").exists():
+            prev = json.loads((args.data / "training.json").read_text())
+            tr = dict(steps=prev["steps"] + tr["steps"], seconds=prev["seconds"] + tr["seconds"],
+                      epochs=prev["epochs"] + tr["epochs"],
+                      stages=prev.get("stages", [prev]) + [dict(tr, lr=args.lr, resumed=str(args.resume))])
+        (args.data / "training.json").write_text(json.dumps(tr, indent=2) + "\n")
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)
     torch.save(model.state_dict(), args.data / "sagseg.pt")
@@ -243,7 +267,7 @@ def main():
     export_onnx(model, str(fp32), args.tile)
     calib_idx = np.random.default_rng(1).choice(len(train_set["images"]), min(64, len(train_set["images"])), False)
     calib = [train_set["images"][i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in calib_idx]
-    qinfo = quantize(str(fp32), str(int8), calib)
+    qinfo = quantize(str(fp32), str(int8), calib, exclude=head_conv(str(fp32)))
     log(f"quantized: {qinfo}")
 
     m32, _ = evaluate(str(fp32), test_set)

@@ -44,6 +44,68 @@ fn ort_lookup(ort: &serde_json::Value, model: &str, case: &str, threads: usize) 
     ort.get(format!("{model}/{case}/{threads}"))?.as_f64()
 }
 
+/// `SAGSEG_BENCH_VARIANTS=DIR`: every `*.onnx` in DIR on one 256×256 tile, 1 thread, in
+/// interleaved rounds (each round runs every model once, so load drifts hit all alike); the
+/// median per model and its ratio to the `<tag>-fp32.onnx` of the same tag are printed
+/// (`SAGSEG_BENCH_ROUNDS`, default 15).
+fn bench_variants(dir: &Path, tile: &RgbFrame, rounds: usize) {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
+                .collect()
+        })
+        .unwrap_or_default();
+    paths.sort();
+    let cfg = SegmenterConfig {
+        tile_px: 256,
+        overlap_px: 0,
+        threads: 1,
+        skip_empty_tiles: false,
+        ..SegmenterConfig::default()
+    };
+    let mut segs = Vec::new();
+    for p in &paths {
+        let name = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        match Segmenter::load(p, cfg.clone()) {
+            Ok(s) => {
+                s.segment_frame(tile).map(|_| ()).unwrap_or(());
+                segs.push((name, s, Vec::new()));
+            }
+            Err(e) => eprintln!("{name}: {e}"),
+        }
+    }
+    for _ in 0..rounds {
+        for (_, seg, times) in &mut segs {
+            let t = Instant::now();
+            seg.segment_frame(tile).map(|_| ()).unwrap_or(());
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let rows: Vec<(String, f64)> = segs
+        .into_iter()
+        .map(|(n, _, mut t)| (n, med(&mut t)))
+        .collect();
+    println!("| variant | tract ms (tile256, 1 thread, median of {rounds}) | / fp32 of its net |");
+    println!("| --- | --- | --- |");
+    for (name, ms) in &rows {
+        let tag = name.split('-').next().unwrap_or("");
+        let base = rows
+            .iter()
+            .find(|(n, _)| *n == format!("{tag}-fp32"))
+            .map(|r| r.1);
+        let ratio = base.map_or("—".into(), |b| format!("{:.2}", ms / b));
+        println!("| {name} | {ms:.2} | {ratio} |");
+    }
+}
+
 fn main() {
     let dir = models_dir();
     let tile_frame: RgbFrame = synthetic_frame(
@@ -57,6 +119,14 @@ fn main() {
         }],
         1,
     );
+    if let Some(vdir) = std::env::var_os("SAGSEG_BENCH_VARIANTS") {
+        let rounds = std::env::var("SAGSEG_BENCH_ROUNDS")
+            .ok()
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(15);
+        bench_variants(Path::new(&vdir), &tile_frame, rounds);
+        return;
+    }
     let full = benchmark_frame(2);
     let ort: serde_json::Value = std::fs::read_to_string(dir.join("bench_ort.json"))
         .ok()

@@ -76,13 +76,15 @@ fn agreement(model_file: &str, tag: &str) -> (usize, usize, u32) {
 fn int8_model_in_tract_matches_onnxruntime() {
     let (agree, total, spacer_cells) = agreement("spacer-seg-int8.onnx", "int8");
     let frac = agree as f64 / total as f64;
+    eprintln!("int8 argmax agreement {frac:.5} ({agree}/{total}), {spacer_cells} spacer cells");
     assert!(
         total > 0 && spacer_cells > 0,
         "fixtures must contain spacers"
     );
-    // Issue target: 99.9 %. Measured with the committed model: 99.84 % (103 of 65 536 cells;
-    // the int8 logits are dequantized u8, so near-ties between classes are common and a one-LSB
-    // difference in requantization flips them). Guarded at 99.8 % until that is resolved.
+    // Issue target: 99.9 %. Measured with the committed model: 99.844 % (102 of 65 536 cells;
+    // 99.78 % with the logits head quantized too, so `training/sagseg/quantize.py` leaves it
+    // float). The rest are one-LSB requantization differences between tract and onnxruntime
+    // inside the int8 convs that flip near-tie cells. Guarded at 99.8 %: not the target.
     assert!(
         frac >= 0.998,
         "argmax agreement {frac:.5} ({agree}/{total})"
@@ -93,6 +95,7 @@ fn int8_model_in_tract_matches_onnxruntime() {
 fn fp32_model_in_tract_matches_onnxruntime() {
     let (agree, total, _) = agreement("spacer-seg-fp32.onnx", "fp32");
     let frac = agree as f64 / total as f64;
+    eprintln!("fp32 argmax agreement {frac:.5} ({agree}/{total})");
     assert!(
         frac >= 0.999,
         "argmax agreement {frac:.5} ({agree}/{total})"

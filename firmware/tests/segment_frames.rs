@@ -1,6 +1,6 @@
 //! The committed int8 model on a rendered frame: detections against ground truth.
 //!
-//! `models/fixtures/frame00.png` is a 1024×512 mosaic of held-out rendered tiles (test seeds and
+//! `models/fixtures/frame00.png` is a 2048×1024 mosaic of held-out rendered tiles (test seeds and
 //! background families never used in training), `frame00.truth.json` the centres of the spacers
 //! that lie wholly inside the frame. The frame goes through the real tiling (256-px tiles, 32 px
 //! overlap, so tile borders fall elsewhere than the mosaic seams) and conductor-guided skipping;
@@ -80,9 +80,13 @@ fn detect(seg: &SegmentationOutput) -> Vec<(f64, f64)> {
     out
 }
 
-fn truth() -> Vec<(f64, f64)> {
+fn truth_json() -> serde_json::Value {
     let text = std::fs::read_to_string(models().join("fixtures/frame00.truth.json")).unwrap();
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn truth() -> Vec<(f64, f64)> {
+    let v = truth_json();
     v["spacers"]
         .as_array()
         .unwrap()
@@ -108,7 +112,12 @@ fn segment(skip: bool) -> SegmentationOutput {
 fn detections_match_ground_truth() {
     let out = segment(true);
     assert_eq!(out.stride, 2);
-    assert_eq!((out.out_width, out.out_height), (512, 256));
+    let spec = truth_json();
+    let (w, h) = (
+        spec["width_px"].as_u64().unwrap() as u32,
+        spec["height_px"].as_u64().unwrap() as u32,
+    );
+    assert_eq!((out.out_width, out.out_height), (w / 2, h / 2));
     let truth = truth();
     assert!(truth.len() >= 5, "fixture has {} spacers", truth.len());
     let dets = detect(&out);
@@ -140,12 +149,13 @@ fn detections_match_ground_truth() {
         out.tiles_run,
         out.tiles_skipped
     );
-    // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model (30 min of training
-    // on 2 shared cores) does NOT meet them: measured recall 0.42, median 1.37 px on this frame
-    // (see models/README.md). These bounds guard the runtime (tiling, normalisation, decoding;
-    // a broken runtime gives recall near 0), not the targets.
-    assert!(recall >= 0.3, "recall {recall}");
-    assert!(median <= 2.5, "median centroid error {median} px");
+    // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
+    // measured on this frame (13 spacers): recall 0.615, median error 1.455 px (on the 600-tile
+    // test set: recall 26 %, median 1.50 px, see models/README.md). Asserted just below the
+    // measurement, so a regression of the model or of the runtime (tiling, normalisation,
+    // decoding; a broken runtime gives recall near 0) fails.
+    assert!(recall >= 0.5, "recall {recall}");
+    assert!(median <= 2.0, "median centroid error {median} px");
 }
 
 #[test]

@@ -1,11 +1,11 @@
-"""Datasets: generation (sim or built-in renderer), caching as npz shards, training targets.
+"""Datasets: generation with the sim, caching as npz, training targets.
 
-Two sources, one on-disk format (`DIR/{train,test}.npz` with `images` N×H×W×3 u8, `classes`
-N×H×W u8, `instances` N×H×W u16, `centres` M×4 float [tile, x_px, y_px, instance]):
-
-* `sim`: `sagscope-sim dataset --out DIR --count N --tile T --seed S --split train|test`
-  (PNG images, class-mask PNGs and a COCO instance JSON), converted by `load_sim_dir`;
-* `builtin`: the procedural renderer in `render.py` (same geometry and label definitions).
+The one renderer of the project is the sim's: `sagscope-sim dataset --out DIR --count N --tile T
+--seed S --split train|test` writes PNG tiles, class-mask PNGs (0 bg, 1 conductor, 2 spacer) and a
+COCO instance JSON (RLE) with `centre_px` (projected spacer centre, pixel-index convention: pixel
+centres at integers), `visibility` and `depth_m` per annotation. `load_sim_dir` converts it to
+`DIR/{train,test}.npz`: `images` N×H×W×3 u8, `classes` N×H×W u8, `instances` N×H×W u16,
+`centres` M×4 float [tile, x_px, y_px, instance], `visibility` M float (aligned with `centres`).
 """
 
 from __future__ import annotations
@@ -19,39 +19,20 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .render import render_tile
 
 
-def render_split(count: int, tile: int, seed: int, split: str) -> dict:
-    rng = np.random.default_rng(seed)
-    images, classes, instances, centres = [], [], [], []
-    for i in range(count):
-        t = render_tile(rng, tile, split)
-        images.append(t.image)
-        classes.append(t.classes)
-        instances.append(t.instances)
-        centres.extend([(i, x, y, k) for (x, y, k) in t.centres_px])
-    return dict(
-        images=np.stack(images),
-        classes=np.stack(classes),
-        instances=np.stack(instances),
-        centres=np.array(centres, np.float64).reshape(-1, 4),
-    )
+def sim_binary(repo: Path) -> Path:
+    """The release sim binary; built with cargo when missing."""
+    p = repo / "target/release/sagscope-sim"
+    if not p.exists():
+        subprocess.run(["nice", "-n", "10", "cargo", "build", "--release", "-p", "sagscope-sim"],
+                       cwd=repo, check=True)
+    return p
 
 
-def sim_binary(repo: Path) -> Path | None:
-    for p in (repo / "target/release/sagscope-sim", repo / "target/debug/sagscope-sim"):
-        if p.exists():
-            return p
-    return shutil.which("sagscope-sim") and Path(shutil.which("sagscope-sim"))
-
-
-def run_sim_dataset(sim: Path, out: Path, count: int, tile: int, seed: int, split: str) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    cmd = [str(sim), "dataset", "--out", str(out), "--count", str(count), "--tile", str(tile),
-           "--seed", str(seed), "--split", split]
-    subprocess.run(cmd, check=True)
-    return load_sim_dir(out)
+def sim_dataset_cmd(sim: Path, out: Path, count: int, tile: int, seed: int, split: str) -> list[str]:
+    return [str(sim), "dataset", "--out", str(out), "--count", str(count), "--tile", str(tile),
+            "--seed", str(seed), "--split", split]
 
 
 def _find_coco(d: Path) -> Path:
@@ -73,7 +54,7 @@ def load_sim_dir(d: Path) -> dict:
     coco_path = _find_coco(d)
     coco = json.loads(coco_path.read_text())
     root = coco_path.parent
-    images, classes, instances, centres = [], [], [], []
+    images, classes, instances, centres, visibility = [], [], [], [], []
     anns_by_img: dict = {}
     for a in coco["annotations"]:
         anns_by_img.setdefault(a["image_id"], []).append(a)
@@ -108,10 +89,10 @@ def load_sim_dir(d: Path) -> dict:
                 if len(xs) == 0:
                     continue
                 cx, cy = xs.mean(), ys.mean()
-            # Spacers mostly outside the tile or occluded count for AP (their masks are in
-            # `instances`) but not for recall / centroid error.
-            if float(a.get("visibility", 1.0)) >= 0.5:
-                centres.append((i, float(cx), float(cy), k))
+            # Every spacer is kept; its visibility decides whether it counts for recall and
+            # centroid error (a spacer cut by the tile border is whole in the overlapping tile).
+            centres.append((i, float(cx), float(cy), k))
+            visibility.append(float(a.get("visibility", 1.0)))
         images.append(img)
         classes.append(cls.astype(np.uint8))
         instances.append(inst)
@@ -120,33 +101,30 @@ def load_sim_dir(d: Path) -> dict:
         classes=np.stack(classes),
         instances=np.stack(instances),
         centres=np.array(centres, np.float64).reshape(-1, 4),
+        visibility=np.array(visibility, np.float64),
     )
 
 
-def build_datasets(out: Path, repo: Path, source: str, n_train: int, n_test: int, tile: int,
+def build_datasets(out: Path, repo: Path, n_train: int, n_test: int, tile: int,
                    seed_train: int, seed_test: int) -> str:
-    """Creates `out/train.npz` and `out/test.npz`; returns the source actually used."""
+    """Renders both splits with the sim (in parallel) and writes `out/{train,test}.npz`;
+    returns a one-line description of the data."""
     out.mkdir(parents=True, exist_ok=True)
-    used = source
-    sim = sim_binary(repo) if source in ("sim", "auto") else None
+    sim = sim_binary(repo)
     splits = (("train", n_train, seed_train), ("test", n_test, seed_test))
-    if sim is not None:
-        try:
-            for split, n, seed in splits:
-                d = run_sim_dataset(sim, out / f"sim_{split}", n, tile, seed, split)
-                np.savez_compressed(out / f"{split}.npz", **d)
-            return "sim"
-        except (subprocess.CalledProcessError, FileNotFoundError, KeyError, ValueError) as e:
-            if source == "sim":
-                raise
-            print(f"sim dataset failed ({e}); using the built-in renderer")
-    if source == "sim":
-        raise RuntimeError("sagscope-sim binary not found (cargo build --release -p sagscope-sim)")
-    used = "builtin"
+    procs = []
     for split, n, seed in splits:
-        d = render_split(n, tile, seed, split)
-        np.savez_compressed(out / f"{split}.npz", **d)
-    return used
+        d = out / f"sim_{split}"
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir(parents=True)
+        procs.append(subprocess.Popen(sim_dataset_cmd(sim, d, n, tile, seed, split)))
+    for p in procs:
+        if p.wait() != 0:
+            raise RuntimeError(f"sagscope-sim dataset failed: {p.args}")
+    for split, _, _ in splits:
+        np.savez(out / f"{split}.npz", **load_sim_dir(out / f"sim_{split}"))
+    return "sim"
 
 
 def load_npz(path: Path) -> dict:

@@ -93,7 +93,12 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
 
 
 def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radius_px: float = 24.0,
-             match_px: float = 8.0, min_visible_px: int = 40, threads: int = 2) -> dict:
+             match_px: float = 8.0, min_visible_px: int = 40, min_visibility: float = 0.9,
+             threads: int = 2) -> dict:
+    """Metrics of one ONNX model on a test split. A spacer counts for recall and centroid error
+    when at least `min_visibility` of its pixels are visible in the tile and it covers at least
+    `min_visible_px` pixels: a spacer cut by the tile border is whole in the overlapping tile
+    onboard, and the centroid of a cut mask is not its projected centre."""
     sess = session(model_path, threads)
     images = test["images"]
     n, h, w = test["classes"].shape
@@ -109,6 +114,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radi
     res = []
     errs, n_vis, n_hit, n_fp_kept, n_fp_raw = [], 0, 0, 0, 0
     centres = test["centres"]
+    visibility = test.get("visibility", np.ones(len(centres)))
     ann_id = 1
     for i in range(n):
         gt["images"].append({"id": i, "width": int(w), "height": int(h)})
@@ -124,7 +130,8 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radi
             gt["annotations"].append({"id": ann_id, "image_id": i, "category_id": 1, "segmentation": rle,
                                       "area": area, "bbox": list(mask_util.toBbox(rle)), "iscrowd": 0})
             ann_id += 1
-            sel = centres[(centres[:, 0] == i) & (centres[:, 3] == k)]
+            at = (centres[:, 0] == i) & (centres[:, 3] == k)
+            sel = centres[at & (visibility >= min_visibility)]
             if len(sel) and area >= min_visible_px:
                 gts.append((sel[0, 1], sel[0, 2]))
         dets = detections(classes[i], prob[i], filter_min_cells, filter_radius_px)
@@ -174,4 +181,5 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radi
         recall=n_hit / max(1, n_vis), visible_spacers=n_vis,
         false_per_tile_filtered=n_fp_kept / n, false_per_tile_raw=n_fp_raw / n, tiles=n,
         filter=f">= {filter_min_cells} conductor cells within {filter_radius_px} px",
+        visible=f"visibility >= {min_visibility} and >= {min_visible_px} px",
     ), classes

@@ -40,18 +40,24 @@ The cost is a 5.4 GB venv (`training/requirements.txt`, PyPI only has torch's CU
 
 ## Training data
 Source: **{source}**. {source_text}
-Train: {n_train} tiles of {tile}² (seed {seed_train}); held-out test: {n_test} tiles (seed {seed_test}),
-with background families never used in training (water, snow) in the mix.
-Domain randomisation: background families, lighting and colour cast, blur, sensor noise, JPEG
-compression, 0–3 bundles of 1–6 sub-conductors (dark or specular, 1.1–2.4 px wide), spacers of three
-styles cut by the tile borders, distractors (insulator strings, Stockbridge dampers on the wires,
-lattice tower members, birds' nests, road markings, blobs). Labels: class mask (a pixel is conductor
-when the wire covers ≥ 35 % of it, spacer when the spacer covers ≥ 50 %), instance masks, centres =
-instance mask centroids.
+Train: {n_train} tiles of {tile}² (`--split train --seed {seed_train}`); held-out test: {n_test} tiles
+(`--split test --seed {seed_test}`: the sim's test seed stream, and land covers never used in
+training: gravel, snow, wetland). Photo textures (`--textures`) were {textures}.
+Domain randomisation (the sim's, `sim/src/dataset.rs`): each tile is a window of a full 3840×2160
+frame through the shared camera model (distortion, scale, spacers cut by tile borders as in real
+frames); per world: span, sag, bundle type (2/4/6), spacing, conductor diameter, phases, ground
+wires, terrain, land cover; per tile: camera distance 8–60 m, view direction and roll, lighting,
+white balance, blur, noise, JPEG quality, spacer looks; towers and dampers as distractors. Tiles are
+biased towards spacers (≈ 60 % of the tiles hold one). Labels: the sim's class mask, instance RLEs and
+`centre_px` = exact projection of the spacer's geometric centre (the point the ground triangulates).
 
-Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {batch}, random 90° rotations and flips, loss = class-weighted
-soft cross-entropy (weights 1 / 2 / 3) against per-cell class area fractions + 0.5 · soft Dice on the
-spacer channel; {epochs:.1f} epochs, {train_s:.0f} s on 2 threads (torch {torch}).
+Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {batch} crops of
+128² at even offsets (70 % of them centred near a spacer when the tile holds one), random 90°
+rotations and flips, loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
+class area fractions + 0.5 · soft Dice on the spacer channel; {steps} steps ({epochs:.1f} epochs),
+{train_s:.0f} s on 2 threads shared with four other engineers' builds (torch {torch}). One command:
+`training/.venv/bin/python training/train.py --total-minutes 72` (data, training, export,
+quantization, evaluation, fixtures, this card).
 
 ## Quantization
 onnxruntime `quantize_static`, {qformat}; ops quantized: {qops}; activations {qact}; weights
@@ -60,7 +66,11 @@ DequantizeLinear / QuantizeLinear.
 
 ## Metrics (held-out synthetic test set, pycocotools)
 Post-processing as onboard: 8-connected components of the spacer class at stride 2, centroid
-weighted by P(spacer), filter {filt}. Matching radius 8 px. Recall counts spacers with ≥ 40 px² visible.
+weighted by P(spacer), filter {filt}. Matching radius 8 px. Recall and centroid error count the
+"visible" spacers: {visible} (a spacer cut by the tile border is whole in the overlapping tile
+onboard, and a cut mask's centroid is not the projected centre; with the ground-truth masks as
+prediction this measure gives recall 100 % and a 0.24 px median centroid error). Every spacer,
+cut or not, is a ground-truth instance for AP.
 These are synthetic-data numbers: the paper's CM-Mask-RCNN AP 73.4 is on real images, not comparable.
 
 | metric | fp32 | int8 | target |
@@ -74,12 +84,7 @@ def _row(name, a, b, target, fmt="{:.1f}"):
 
 def write_model_card(models_dir: Path, m: dict) -> None:
     src = m["source"]
-    src_text = (
-        "Rendered by `sagscope-sim dataset` (the project's camera renderer)."
-        if src == "sim"
-        else "Rendered by the training pipeline's own procedural renderer (`training/sagseg/render.py`): "
-        "the sim's dataset command was not available when this model was trained."
-    )
+    src_text = "Rendered by `sagscope-sim dataset` (the project's one renderer), run by `train.py`."
     tr = m["training"]
     q = m["quantization"]
     text = CARD_HEAD.format(
@@ -88,9 +93,10 @@ def write_model_card(models_dir: Path, m: dict) -> None:
         img_s=tr["steps"] * 16 / max(1.0, tr["seconds"]), source=src, source_text=src_text,
         n_train=m["data"]["n_train"], n_test=m["data"]["n_test"], tile=m["data"]["tile"],
         seed_train=m["data"]["seed_train"], seed_test=m["data"]["seed_test"], batch=16,
-        epochs=tr["epochs"], train_s=tr["seconds"], torch=m["torch"], qformat=q["format"],
+        epochs=tr["epochs"], steps=tr["steps"], train_s=tr["seconds"], torch=m["torch"], qformat=q["format"],
         qops=q["ops_quantized"], qact=q["activations"], qw=q["weights"], qcal=q["calibration"],
-        filt=m["int8"]["filter"],
+        filt=m["int8"]["filter"], visible=m["int8"].get("visible", "≥ 40 px visible"),
+        textures=m["data"].get("textures") or "not used (not available when the data were made)",
     )
     a, b = m["fp32"], m["int8"]
     text += _row("spacer mask AP", a["AP"], b["AP"], "—")

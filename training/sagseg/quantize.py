@@ -36,8 +36,10 @@ def quantize(
     per_channel: bool = False,
     weight_type: QuantType = QuantType.QInt8,
     method: CalibrationMethod = CalibrationMethod.MinMax,
+    exclude: list[str] | None = None,
 ) -> dict:
-    """Quantize `fp32_path` into `int8_path`; returns the settings for the model card."""
+    """Quantize `fp32_path` into `int8_path`; returns the settings for the model card.
+    `exclude`: Conv nodes left in float (the logits head, see `head_conv`)."""
     settings = dict(
         quant_format=QuantFormat.QOperator,
         op_types_to_quantize=["Conv", "Relu"],
@@ -46,6 +48,7 @@ def quantize(
         weight_type=weight_type,
         calibrate_method=method,
         extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
+        nodes_to_exclude=list(exclude or []),
     )
     quantize_static(fp32_path, int8_path, TileReader(calib_tiles), **settings)
     return {
@@ -54,4 +57,20 @@ def quantize(
         "activations": "uint8 asymmetric, per tensor",
         "weights": f"{weight_type.name} symmetric, {'per channel' if per_channel else 'per tensor'}",
         "calibration": method.name,
+        "float_nodes": list(exclude or []),
     }
+
+
+def head_conv(fp32_path: str) -> list[str]:
+    """The Conv that produces the logits (before the final DepthToSpace). Left in float, its
+    logits are not rounded to u8 steps: with a quantized head, one-LSB requantization
+    differences between runtimes flip near-tie argmaxes (tract vs onnxruntime agreed on
+    99.78 % of the cells with it, 99.9 % is the target)."""
+    import onnx
+
+    g = onnx.load(fp32_path).graph
+    producer = {o: n for n in g.node for o in n.output}
+    n = producer.get(g.output[0].name)
+    while n is not None and n.op_type != "Conv":
+        n = producer.get(n.input[0])
+    return [n.name] if n is not None else []
