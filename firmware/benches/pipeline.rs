@@ -78,7 +78,11 @@ impl Times {
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
 }
 
 struct Row {
@@ -206,9 +210,10 @@ fn bench_one(path: &Path, threads: usize, runs: usize, frame: &RgbFrame) -> Opti
         .filter(|_| peak_reset)
         .map(|m| m.hwm_kib as f64 / 1024.0);
     Some(Row {
-        model: path
-            .file_name()
-            .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into()),
+        model: path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into(),
+        ),
         threads,
         tiles_run: tiles.0,
         tiles_skipped: tiles.1,
@@ -248,13 +253,19 @@ fn main() {
     let frame = frame();
     println!(
         "onboard pipeline, 3840x2160 frame, 512-px tiles / 32 px overlap, {runs} run(s) per row (median), {cores} cores{}",
-        if quick { " (quick mode: cargo bench for the real numbers)" } else { "" }
+        if quick {
+            " (quick mode: cargo bench for the real numbers)"
+        } else {
+            ""
+        }
     );
     println!();
     println!(
         "| model | threads | tiles run / skipped | evidence ms | segment ms (incl. evidence) | extract ms | packet+sign ms | total ms | inference % | keyframes/s | peak RSS MiB | detections | packet B / fragments | load+plan ms |"
     );
-    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    println!(
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+    );
     for model in &models {
         for &threads in &thread_counts {
             let Some(r) = bench_one(model, threads, runs, &frame) else {

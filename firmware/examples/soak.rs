@@ -78,7 +78,10 @@ fn main() -> Result<()> {
     let detector = TractDetector::load(&args.model, base.segmenter_config())
         .with_context(|| format!("loading {}", args.model.display()))?;
     let tmp = tempfile::tempdir()?;
-    let spool = args.spool.clone().unwrap_or_else(|| tmp.path().to_path_buf());
+    let spool = args
+        .spool
+        .clone()
+        .unwrap_or_else(|| tmp.path().to_path_buf());
     println!(
         "soak: {:.1} min, {}x{} frame every {:.2} s, model {}, outage {:.0} s every {:.0} s",
         args.minutes,
@@ -89,7 +92,9 @@ fn main() -> Result<()> {
         args.outage_s,
         args.outage_every_s
     );
-    println!("   t_s  rss_kib  hwm_kib  delivered  spool_depth  in_flight  waiting  telemetry_held  outage");
+    println!(
+        "   t_s  rss_kib  hwm_kib  delivered  spool_depth  in_flight  waiting  telemetry_held  outage"
+    );
     let report = run_soak(&soak, &base, Box::new(detector), &spool, |s| {
         println!(
             "{:6.0} {:8} {:8} {:10} {:12} {:10} {:8} {:15}  {}",
@@ -128,16 +133,24 @@ fn main() -> Result<()> {
         report.run.telemetry.invalid_fields,
         c.detect_ns as f64 / 1e6 / c.keyframes.max(1) as f64
     );
-    let rss: Vec<u64> = report.samples.iter().map(|s| s.rss_kib).collect();
-    let warm = report.samples.iter().find(|s| s.t_s >= 120.0).map(|s| s.rss_kib);
-    if let (Some(&first), Some(&last), Some(&max)) = (rss.first(), rss.last(), rss.iter().max()) {
+    let running = report.running_samples();
+    let warm: Vec<u64> = running
+        .iter()
+        .filter(|s| s.t_s >= 120.0)
+        .map(|s| s.rss_kib)
+        .collect();
+    if let (Some(first), Some(&w0), Some(&w1)) = (running.first(), warm.first(), warm.last()) {
         println!(
-            "rss: first {first} KiB, after 2 min {} KiB, last {last} KiB, max {max} KiB, drift after 2 min {} KiB, slope after 2 min {} KiB/min",
-            warm.map_or("-".into(), |w| w.to_string()),
-            warm.map_or("-".into(), |w| (last as i64 - w as i64).to_string()),
+            "rss while running: first {} KiB; from 2 min on: {} .. {} KiB (first {w0}, last {w1}, drift {} KiB), slope {} KiB/min; peak {} KiB; after stop {} KiB",
+            first.rss_kib,
+            warm.iter().min().copied().unwrap_or(0),
+            warm.iter().max().copied().unwrap_or(0),
+            w1 as i64 - w0 as i64,
             report
                 .rss_slope_kib_per_min(120.0)
-                .map_or("-".into(), |s| format!("{s:.1}"))
+                .map_or("-".into(), |s| format!("{s:.1}")),
+            report.samples.last().map_or(0, |s| s.hwm_kib),
+            report.samples.last().map_or(0, |s| s.rss_kib),
         );
     }
     Ok(())

@@ -20,7 +20,8 @@
 //! min_conductor_px = 32
 //! [segmenter]
 //! tile_px = 512
-//! threads = 1
+//! threads = 1                  # tiles spread over this many workers
+//! model = "models/spacer-seg-int8.onnx"   # or models/spacer-seg-fp32.onnx
 //! [uplink]
 //! max_datagrams_per_s = 200.0
 //! ```
@@ -262,7 +263,14 @@ pub struct SegmenterSection {
     pub threads: usize,
     /// Skip tiles without conductor evidence.
     pub skip_empty_tiles: bool,
+    /// The segmentation model (ONNX): `models/spacer-seg-int8.onnx` (shipped, smaller) or
+    /// `models/spacer-seg-fp32.onnx` (≈ 5× faster in tract 0.23, see the README's onboard
+    /// benchmark). The `--model` flag of `sagscope-onboard` overrides it.
+    pub model: String,
 }
+
+/// The model the onboard program loads when neither the configuration nor `--model` names one.
+pub const DEFAULT_MODEL: &str = "models/spacer-seg-int8.onnx";
 
 impl Default for SegmenterSection {
     fn default() -> Self {
@@ -272,6 +280,7 @@ impl Default for SegmenterSection {
             overlap_px: s.overlap_px,
             threads: s.threads,
             skip_empty_tiles: s.skip_empty_tiles,
+            model: DEFAULT_MODEL.into(),
         }
     }
 }
@@ -529,5 +538,8 @@ mod tests {
         assert!(c.origin().is_some());
         assert!(OnboardConfig::from_toml("[spacers]\nborder_fraction = 0.7\n").is_err());
         assert!(OnboardConfig::from_toml("[segmenter]\ntile_px = 500\n").is_err());
+        let c = OnboardConfig::from_toml("[segmenter]\nmodel = \"m/fp32.onnx\"\n").unwrap();
+        assert_eq!(c.segmenter.model, "m/fp32.onnx");
+        assert_eq!(OnboardConfig::default().segmenter.model, DEFAULT_MODEL);
     }
 }

@@ -108,7 +108,8 @@ pub struct MemorySample {
 /// What the soak measured.
 #[derive(Clone, Debug)]
 pub struct SoakReport {
-    /// Memory samples, in time order (the first at t = 0 after the pipeline started).
+    /// Memory samples, in time order (the first at t = 0 after the pipeline started, the last
+    /// after the pipeline stopped and dropped its model).
     pub samples: Vec<MemorySample>,
     /// The pipeline's own report.
     pub run: RunReport,
@@ -133,11 +134,16 @@ pub struct SoakReport {
 }
 
 impl SoakReport {
-    /// Least-squares slope of the resident set over the samples at or after `from_s`, KiB per
-    /// minute (`None` with fewer than two such samples).
+    /// The samples taken while the pipeline ran (all but the final one).
+    pub fn running_samples(&self) -> &[MemorySample] {
+        &self.samples[..self.samples.len().saturating_sub(1)]
+    }
+
+    /// Least-squares slope of the resident set over the running samples at or after `from_s`,
+    /// KiB per minute (`None` with fewer than two such samples).
     pub fn rss_slope_kib_per_min(&self, from_s: f64) -> Option<f64> {
         let pts: Vec<(f64, f64)> = self
-            .samples
+            .running_samples()
             .iter()
             .filter(|s| s.t_s >= from_s)
             .map(|s| (s.t_s / 60.0, s.rss_kib as f64))
@@ -376,10 +382,10 @@ fn ground_loop(
             };
             let mut s = state.lock().unwrap_or_else(|e| e.into_inner());
             match packet {
-                Packet::Keyframe(k) if delivery.key.reliable => {
-                    if !s.keyframes.insert(k.frame_seq) {
-                        s.duplicates += 1;
-                    }
+                Packet::Keyframe(k)
+                    if delivery.key.reliable && !s.keyframes.insert(k.frame_seq) =>
+                {
+                    s.duplicates += 1;
                 }
                 Packet::Status(st) => {
                     s.status_packets += 1;
@@ -407,11 +413,7 @@ fn feed_telemetry(tel: &SharedTelemetry, start: Instant, speed_m_s: f64, stop: &
         let t_ms = (t_us / 1000) as u32;
         let t_s = (t_us - BOOT_OFFSET_MS * 1000) as f64 * 1e-6;
         let g = frame.to_geodetic(&Vector3::new(0.0, speed_m_s * t_s, 0.0));
-        let q = if k % 97 == 96 {
-            [f32::NAN; 4]
-        } else {
-            level
-        };
+        let q = if k % 97 == 96 { [f32::NAN; 4] } else { level };
         let msgs = [
             MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
                 time_boot_ms: t_ms,
@@ -504,7 +506,7 @@ fn feed_frames(
         if fault > 0 && index % fault == fault - 1 {
             // Truncated: the buffer ends early.
             image.data.truncate(image.data.len() / 2);
-        } else if fault > 0 && index % fault == 0 && index > 0 {
+        } else if fault > 0 && index.is_multiple_of(fault) && index > 0 {
             image = RgbFrame::filled(soak.frame_width_px / 2, soak.frame_height_px, [9, 9, 9]);
         }
         let frame = CapturedFrame {

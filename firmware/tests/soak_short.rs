@@ -53,7 +53,10 @@ fn short_soak_keeps_queues_and_spool_bounded() {
     // Every frame reached the pipeline; the faulty ones are counted and skipped.
     assert_eq!(c.frames, report.frames_offered);
     assert!(c.frames_bad >= 2 && c.frames_wrong_size >= 2, "{c:?}");
-    assert!(report.run.telemetry.invalid_fields >= 2, "NaN attitudes counted");
+    assert!(
+        report.run.telemetry.invalid_fields >= 2,
+        "NaN attitudes counted"
+    );
     // Keyframes go on through the outages and all arrive, once, after the last reconnect.
     assert_eq!(report.outages, 2);
     assert!(c.keyframes >= 20, "{c:?}");

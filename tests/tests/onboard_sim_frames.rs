@@ -196,7 +196,10 @@ fn onboard_detection_on_rendered_sim_frames() {
         assert!(s.windows >= 10 && s.positives >= 10, "{s:?}");
         assert!(s.recall() >= RECALL_MIN, "{s:?}");
         assert!(s.fp_per_window() <= FP_PER_WINDOW_MAX, "{s:?}");
-        assert!(s.matched == 0 || s.mean_err_px() <= MEAN_ERR_MAX_PX, "{s:?}");
+        assert!(
+            s.matched == 0 || s.mean_err_px() <= MEAN_ERR_MAX_PX,
+            "{s:?}"
+        );
     }
 }
 

@@ -47,9 +47,10 @@ struct Args {
     /// Spool directory (journal, epoch, session).
     #[arg(long, default_value = "spool")]
     spool: PathBuf,
-    /// Segmentation model (ONNX).
-    #[arg(long, default_value = "models/spacer-seg-int8.onnx")]
-    model: PathBuf,
+    /// Segmentation model (ONNX); default: the configuration's `[segmenter] model`
+    /// (models/spacer-seg-int8.onnx unless set).
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// Configuration file (TOML).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -83,8 +84,12 @@ fn main() -> Result<()> {
     } else {
         bail!("--source must be video:- or dir:PATH, got {}", args.source);
     };
-    let detector = TractDetector::load(&args.model, config.segmenter_config())
-        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let model = args
+        .model
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&config.segmenter.model));
+    let detector = TractDetector::load(&model, config.segmenter_config())
+        .with_context(|| format!("loading model {}", model.display()))?;
     let shutdown = Arc::new(AtomicBool::new(false));
     let telemetry = SharedTelemetry::new(config.buffer_config());
     let _reader = spawn_mavlink_reader(
