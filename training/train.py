@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """One command: dataset → train → ONNX → static int8 → evaluate → fixtures → model card.
 
-    training/.venv/bin/python training/train.py            # full run (≈ 60 min on 2 cores)
+    training/.venv/bin/python training/train.py --total-minutes 72   # full run, whole command ≤ 72 min
     training/.venv/bin/python training/train.py --quick    # smoke run (a few minutes)
 
 Outputs (in --models, default `models/`): spacer-seg-fp32.onnx, spacer-seg-int8.onnx,
