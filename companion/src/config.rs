@@ -89,6 +89,7 @@ pub struct SolveSettings {
     pub refine_boresight: bool,
     pub refine_calibration: bool,
     pub max_iterations: usize,
+    pub adaptive_gates: bool,
 }
 
 impl Default for SolveSettings {
@@ -114,6 +115,7 @@ impl Default for SolveSettings {
             refine_boresight: d.refine_boresight,
             refine_calibration: d.refine_calibration,
             max_iterations: d.max_iterations,
+            adaptive_gates: d.adaptive_gates,
         }
     }
 }
@@ -140,6 +142,7 @@ impl SolveSettings {
             refine_boresight: self.refine_boresight,
             refine_calibration: self.refine_calibration,
             max_iterations: self.max_iterations,
+            adaptive_gates: self.adaptive_gates,
             ..SolveConfig::default()
         }
     }

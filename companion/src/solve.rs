@@ -150,6 +150,11 @@ pub struct SolveConfig {
     pub phase_half_width_m: f64,
     /// Curve gate: spacers of one phase closer than this along the span are one spacer, metres.
     pub min_spacer_separation_m: f64,
+    /// Tighten the association's gates to the keyframes' reported attitude accuracy (median σ) and the
+    /// centroid σ, [`AssociationConfig::sigma_ray_rad`]; the fixed gates above stay the upper bounds. Off by
+    /// default: with an unreported boresight bias (larger than the reported σ) the tight gates lose views
+    /// until the second round has corrected it.
+    pub adaptive_gates: bool,
     /// σ of the prior on the boresight correction (about zero), degrees.
     pub sigma_boresight_deg: f64,
     /// σ of the prior on focal length and principal point, pixels.
@@ -183,6 +188,7 @@ impl Default for SolveConfig {
             curve_tolerance_m: CurveGateConfig::default().tolerance_m,
             phase_half_width_m: CurveGateConfig::default().phase_half_width_m,
             min_spacer_separation_m: CurveGateConfig::default().min_separation_m,
+            adaptive_gates: false,
             sigma_boresight_deg: 3.0,
             sigma_calibration_px: 30.0,
             min_views: 3,
@@ -415,7 +421,17 @@ fn solve_round(
     start: Instant,
 ) -> Result<SurveySolution, SolveError> {
     let camera = input.camera;
+    let sigma_ray_rad = cfg.adaptive_gates.then(|| {
+        let mut att: Vec<f64> = order
+            .iter()
+            .map(|&k| input.keyframes[k].sigma_attitude_rad.max())
+            .collect();
+        att.sort_by(f64::total_cmp);
+        let median = att.get(att.len() / 2).copied().unwrap_or(0.0);
+        (median * median + (cfg.sigma_centroid_px / camera.f_px).powi(2)).sqrt()
+    });
     let assoc_cfg = AssociationConfig {
+        sigma_ray_rad,
         gate_m: cfg.association_gate_m,
         cluster_radius_m: cfg.association_gate_m.max(0.2) * 0.75,
         min_ray_angle_deg: cfg.min_ray_angle_deg,
@@ -441,7 +457,13 @@ fn solve_round(
     let loose = TriangulationGates {
         min_ray_angle_deg: cfg.min_ray_angle_deg,
         min_depth_m: cfg.min_depth_m,
-        max_reprojection_px: cfg.association_gate_px,
+        max_reprojection_px: match assoc_cfg.sigma_ray_rad {
+            Some(sig) => (assoc_cfg.gate_sigmas * sig * camera.f_px).clamp(
+                cfg.max_reprojection_px.min(cfg.association_gate_px),
+                cfg.association_gate_px,
+            ),
+            None => cfg.association_gate_px,
+        },
         max_iterations: 10,
         sigma_px: cfg.sigma_centroid_px,
     };

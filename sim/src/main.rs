@@ -96,6 +96,9 @@ enum Command {
     },
     /// Run a whole simulated survey end to end (onboard, impaired link, ground as separate processes).
     Survey(SurveyCli),
+    /// The accuracy and performance benchmark: paper, harsh and inclined surveys over seeds, against the
+    /// issue's targets (non-zero exit when one is missed).
+    BenchAccuracy(sagscope_sim::survey::bench::BenchArgs),
     /// The onboard program (what the survey runs; same arguments as `sagscope-onboard`).
     #[command(hide = true)]
     Onboard(sagscope_sim::survey::onboard::OnboardArgs),
@@ -321,6 +324,11 @@ fn main() -> Result<()> {
             drop(sink);
         }
         Command::Survey(a) => survey(a)?,
+        Command::BenchAccuracy(a) => {
+            if !sagscope_sim::survey::bench::main_with(&a)? {
+                std::process::exit(1);
+            }
+        }
         Command::Onboard(a) => sagscope_sim::survey::onboard::main_with(&a)?,
         Command::Ground(GroundCommand::Serve(a)) => sagscope_sim::survey::ground::main_with(&a)?,
         Command::Link {

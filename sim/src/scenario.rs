@@ -382,6 +382,14 @@ pub struct CameraSpec {
     pub blur_px: u32,
     /// JPEG quality for compression artefacts (0 = none).
     pub jpeg_quality: u8,
+    /// Resolution scale of the camera (e.g. 0.5: half width and height, focal length and principal point
+    /// halved, distortion rescaled to the same shape), for fast test surveys.
+    #[serde(default = "unit_scale")]
+    pub scale: f64,
+}
+
+fn unit_scale() -> f64 {
+    1.0
 }
 
 impl Default for CameraSpec {
@@ -393,6 +401,7 @@ impl Default for CameraSpec {
             noise_sigma: 2.0,
             blur_px: 0,
             jpeg_quality: 0,
+            scale: 1.0,
         }
     }
 }
@@ -400,6 +409,33 @@ impl Default for CameraSpec {
 impl CameraSpec {
     /// The camera model this spec names.
     pub fn camera_model(&self) -> Result<CameraModel, ScenarioError> {
+        let s = self.scale;
+        if !(s.is_finite() && s > 0.0 && s <= 1.0) {
+            return Err(ScenarioError::Geometry(format!(
+                "camera.scale {s} must be in (0, 1]"
+            )));
+        }
+        // Pixel coordinates scale by s about the top-left pixel's centre; Δ(s·r) = s·Δ(r) keeps the shape.
+        let m = self.unscaled_model()?;
+        let (w, h) = (
+            ((f64::from(m.width_px) * s).round() as u32).max(1),
+            ((f64::from(m.height_px) * s).round() as u32).max(1),
+        );
+        Ok(CameraModel {
+            width_px: w,
+            height_px: h,
+            f_px: m.f_px * s,
+            x0_px: (m.x0_px + 0.5) * s - 0.5,
+            y0_px: (m.y0_px + 0.5) * s - 0.5,
+            k1: m.k1 / (s * s),
+            k2: m.k2 / s.powi(4),
+            p1: m.p1 / s,
+            p2: m.p2 / s,
+            ..m
+        })
+    }
+
+    fn unscaled_model(&self) -> Result<CameraModel, ScenarioError> {
         match (self.preset.as_str(), self.model) {
             ("phantom4rtk", None) => Ok(CameraModel::phantom4rtk()),
             ("custom", Some(m)) if m.is_valid() => Ok(m),

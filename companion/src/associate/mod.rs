@@ -66,6 +66,14 @@ pub struct AssociationConfig {
     pub max_sag_fraction: f64,
     /// Slack of the height window about the ledger's attachment chords, metres.
     pub height_margin_m: f64,
+    /// Angular 1σ of a ray (attitude prior and centroid noise together), radians. When set, the pairwise
+    /// gate tightens to `gate_sigmas · σ · (depth₁ + depth₂)` (plus 5 cm, at most `gate_m`), the cluster
+    /// radius to `gate_sigmas · σ ·` the median vote depth (at least 15 cm, at most `cluster_radius_m`) and the
+    /// pixel gate to `gate_sigmas · σ · f` (at least 3 px, at most `assign_gate_px`): with good priors the
+    /// ghost intersections of false detections along a conductor no longer pass.
+    pub sigma_ray_rad: Option<f64>,
+    /// Width of the σ-scaled gates, in σ.
+    pub gate_sigmas: f64,
 }
 
 impl AssociationConfig {
@@ -96,6 +104,8 @@ impl Default for AssociationConfig {
             merge_radius_m: 3.0,
             max_sag_fraction: CorridorGate::default().max_sag_fraction,
             height_margin_m: CorridorGate::default().height_margin_m,
+            sigma_ray_rad: None,
+            gate_sigmas: 4.0,
         }
     }
 }
@@ -228,6 +238,19 @@ pub fn associate(
     // 2. Pairwise votes.
     let min_angle = cfg.min_ray_angle_deg.to_radians();
     let corridor = cfg.corridor();
+    let sigma = cfg
+        .sigma_ray_rad
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .map(|s| s * cfg.gate_sigmas);
+    let pair_gate_m = |s: f64, t: f64| match sigma {
+        Some(k) => (0.05 + k * (s + t)).min(cfg.gate_m),
+        None => cfg.gate_m,
+    };
+    let assign_gate_px = match sigma {
+        Some(k) => (k * camera.f_px).clamp(3.0, cfg.assign_gate_px),
+        None => cfg.assign_gate_px,
+    };
+    let mut depths: Vec<f64> = Vec::new();
     let mut votes: Vec<Vector3<f64>> = Vec::new();
     let mut voters: Vec<[(usize, usize); 2]> = Vec::new();
     for fi in 0..rays.len() {
@@ -240,7 +263,7 @@ pub fn associate(
                     let Some((m, dist, s, t)) = closest_approach(a, b) else {
                         continue;
                     };
-                    if dist > cfg.gate_m || s < cfg.min_depth_m || t < cfg.min_depth_m {
+                    if s < cfg.min_depth_m || t < cfg.min_depth_m || dist > pair_gate_m(s, t) {
                         continue;
                     }
                     if ledger.corridor_coord(&m, &corridor).is_none() {
@@ -248,12 +271,19 @@ pub fn associate(
                     }
                     votes.push(m);
                     voters.push([a.key, b.key]);
+                    depths.push(0.5 * (s + t));
                 }
             }
         }
     }
     // 3. Cluster the votes.
-    let r = cfg.cluster_radius_m;
+    let r = match sigma {
+        Some(k) if !depths.is_empty() => {
+            depths.sort_by(f64::total_cmp);
+            (k * depths[depths.len() / 2]).clamp(0.15, cfg.cluster_radius_m)
+        }
+        _ => cfg.cluster_radius_m,
+    };
     let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
     for (i, v) in votes.iter().enumerate() {
         grid.entry(cell(v, r)).or_default().push(i);
@@ -337,7 +367,7 @@ pub fn associate(
             }
             for (di, det) in f.detections.iter().enumerate() {
                 let e = (det - px).norm();
-                if e <= cfg.assign_gate_px {
+                if e <= assign_gate_px {
                     candidates.push((0, e, si, fi, di));
                 }
             }

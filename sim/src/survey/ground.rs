@@ -6,7 +6,8 @@
 //! The service stops when `stop` is set; as a subcommand that happens when stdin reaches end-of-file (the
 //! survey runner closes it), so the stop is clean and portable. A `kill -9` instead loses nothing that was
 //! acknowledged (the store commits before it acknowledges); a restart on the same `--db` continues.
-//! Each published solution prints `SOLVED <n_spans>` on stdout (the runner's progress bar).
+//! Each published solution prints `SOLVED <n_spans> <n_keyframes> <solve wall s>` on stdout (the runner's
+//! progress bar and its readout-latency and solve-time measurements).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -120,7 +121,15 @@ struct PrintSink;
 impl SolutionSink for PrintSink {
     fn publish(&mut self, solution: &SessionSolution) {
         let mut out = std::io::stdout().lock();
-        let _ = writeln!(out, "SOLVED {}", solution.outcome.spans.len());
+        let wall_s = solution.outcome.summary["wall_time_s"]
+            .as_f64()
+            .unwrap_or(f64::NAN);
+        let _ = writeln!(
+            out,
+            "SOLVED {} {} {wall_s:.4}",
+            solution.outcome.spans.len(),
+            solution.n_keyframes
+        );
         let _ = out.flush();
     }
 }

@@ -8,8 +8,12 @@
 //!   binary.
 //! - [`runner`]: the orchestration.
 //! - [`table`]: the per-span table and accuracy summary from `spans.csv`.
+//! - [`meter`]: the byte-counting relay that measures the link's use.
+//! - [`bench`]: `bench-accuracy`, the seeded accuracy and performance benchmark over the reference scenarios.
 
+pub mod bench;
 pub mod ground;
+pub mod meter;
 pub mod onboard;
 pub mod overrides;
 pub mod runner;

@@ -26,6 +26,7 @@ use crate::flight::Trajectory;
 use crate::render::Viewport;
 use crate::scenario::Scenario;
 use crate::sensors::SensorModel;
+use crate::survey::meter::{self, LinkCounts};
 use crate::survey::overrides::apply_overrides;
 use crate::survey::table::{SpanRow, read_spans_csv};
 use crate::world::World;
@@ -51,6 +52,19 @@ pub struct SurveyOptions {
     pub progress: bool,
 }
 
+/// One `SOLVED` line of the ground: when it came, and what it covered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolvedEvent {
+    /// Seconds since the survey started.
+    pub at_s: f64,
+    /// Span × phase results.
+    pub n_spans: u64,
+    /// Keyframes the solve covered.
+    pub n_keyframes: u64,
+    /// Wall time of the solve (association, triangulation, adjustment, span fits), s.
+    pub solve_s: f64,
+}
+
 /// What a survey run produced.
 #[derive(Debug, Clone)]
 pub struct SurveyOutcome {
@@ -64,6 +78,31 @@ pub struct SurveyOutcome {
     pub onboard_report: Option<serde_json::Value>,
     /// Wall time of the run, s.
     pub wall_s: f64,
+    /// Simulated flight time covered by the frames (frames / frame rate), s.
+    pub flight_s: f64,
+    /// Signed MAVLink bytes on the link, both directions (measured between the onboard and the link).
+    pub link: LinkCounts,
+    /// Every `SOLVED` line of the ground(s), in order.
+    pub solved: Vec<SolvedEvent>,
+    /// When the last frame went to the onboard, seconds since the start.
+    pub last_frame_at_s: f64,
+}
+
+impl SurveyOutcome {
+    /// Seconds from the last frame written to the first solve covering every keyframe of the survey (the
+    /// ground's readout latency for the last span, onboard processing and link included).
+    pub fn readout_latency_s(&self) -> Option<f64> {
+        let all = self.solved.iter().map(|e| e.n_keyframes).max()?;
+        self.solved
+            .iter()
+            .find(|e| e.n_keyframes == all)
+            .map(|e| e.at_s - self.last_frame_at_s)
+    }
+
+    /// Wall time of the last live solve (the whole survey), s.
+    pub fn last_solve_s(&self) -> Option<f64> {
+        self.solved.last().map(|e| e.solve_s)
+    }
 }
 
 /// Loads a scenario with overrides and seed applied.
@@ -83,12 +122,19 @@ fn free_udp_port() -> Result<u16> {
     Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
-/// The onboard configuration the survey gives the onboard: the scenario's camera and origin.
+/// The onboard configuration the survey gives the onboard: the scenario's camera, origin and the attitude
+/// accuracy of its simulated IMU and gimbal (noise, bias and gimbal σ together), as an operator would
+/// configure it from the units' data sheets.
 pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     let c = s.camera.camera_model()?;
+    let e = &s.sensors;
+    let attitude_sigma_deg =
+        (e.attitude_sigma_deg.powi(2) + e.attitude_bias_deg.powi(2) + e.gimbal_sigma_deg.powi(2))
+            .sqrt()
+            .max(0.005);
     Ok(format!(
         "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
-         p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\n\
+         p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\nattitude_sigma_deg = {:?}\n\
          origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[uplink]\ndrain_timeout_ms = 120000\n",
         c.width_px,
         c.height_px,
@@ -101,11 +147,19 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         c.p2,
         c.a,
         c.b,
+        attitude_sigma_deg,
         s.origin.lat_deg,
         s.origin.lon_deg,
         s.origin.h_m
     ))
 }
+
+/// The ground settings of a survey. The boresight correction is not refined: the onboard already applies
+/// the configured boresight, the simulated residual is below 0.1°, and with the segmenter's false
+/// detections the refinement was measured to pull the solution (smoke survey replayed offline: span errors
+/// +6 % / +25 % with it, +1.5 % / −2.7 % without). The association's gates follow the reported attitude
+/// accuracy (the onboard is configured with the simulated IMU's).
+pub const GROUND_CONFIG_TOML: &str = "[solve]\nrefine_boresight = false\nadaptive_gates = true\n";
 
 struct Ground {
     child: Child,
@@ -113,7 +167,15 @@ struct Ground {
     reader: Option<std::thread::JoinHandle<Option<PathBuf>>>,
 }
 
-fn spawn_ground(exe: &Path, args: &[String], solved: Arc<AtomicU64>) -> Result<Ground> {
+type SolvedLog = Arc<std::sync::Mutex<Vec<SolvedEvent>>>;
+
+fn spawn_ground(
+    exe: &Path,
+    args: &[String],
+    solved: Arc<AtomicU64>,
+    log: SolvedLog,
+    t0: Instant,
+) -> Result<Ground> {
     let mut child = Command::new(exe)
         .arg("ground")
         .arg("serve")
@@ -129,8 +191,19 @@ fn spawn_ground(exe: &Path, args: &[String], solved: Arc<AtomicU64>) -> Result<G
         let mut csv = None;
         for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { break };
-            if let Some(n) = line.strip_prefix("SOLVED ") {
-                solved.store(n.trim().parse().unwrap_or(0), Ordering::Relaxed);
+            if let Some(rest) = line.strip_prefix("SOLVED ") {
+                let f: Vec<&str> = rest.split_whitespace().collect();
+                let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+                let n_spans = num(0).unwrap_or(0.0) as u64;
+                solved.store(n_spans, Ordering::Relaxed);
+                if let Ok(mut l) = log.lock() {
+                    l.push(SolvedEvent {
+                        at_s: t0.elapsed().as_secs_f64(),
+                        n_spans,
+                        n_keyframes: num(1).unwrap_or(0.0) as u64,
+                        solve_s: num(2).unwrap_or(f64::NAN),
+                    });
+                }
             } else if let Some(p) = line.strip_prefix("REPORTS ") {
                 csv = Some(PathBuf::from(p.trim()));
             }
@@ -171,6 +244,8 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     std::fs::write(&key_file, SigningKey(key).to_hex() + "\n")?;
     let onboard_toml = out.join("onboard.toml");
     std::fs::write(&onboard_toml, onboard_config_toml(&s)?)?;
+    let ground_toml = out.join("ground.toml");
+    std::fs::write(&ground_toml, GROUND_CONFIG_TOML)?;
 
     // Ports.
     let ground_port = free_udp_port()?;
@@ -192,9 +267,12 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
         p(&out.join("truth.json")),
         "--out".into(),
         p(out),
+        "--config".into(),
+        p(&ground_toml),
     ];
     let solved = Arc::new(AtomicU64::new(0));
-    let mut ground = spawn_ground(&opts.exe, &ground_args, solved.clone())?;
+    let log: SolvedLog = Arc::default();
+    let mut ground = spawn_ground(&opts.exe, &ground_args, solved.clone(), log.clone(), wall0)?;
 
     // The impaired link, both directions.
     let link_cfg = s.link;
@@ -204,6 +282,9 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     std::thread::Builder::new()
         .name("link".into())
         .spawn(move || crate::forwarder::run(listen, forward, link_cfg, link_seed, None))?;
+    // The meter in front of it: what the onboard sends and receives.
+    let meter_port = free_udp_port()?;
+    let meter = meter::spawn(([127, 0, 0, 1], meter_port).into(), listen)?;
 
     // The onboard.
     let (w, h) = {
@@ -217,7 +298,7 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
         .args(["--size", &format!("{w}x{h}")])
         .args(["--fps", &format!("{}", s.flight.frame_rate_hz)])
         .args(["--t0-us", &format!("{}", s.flight.start_time_us)])
-        .args(["--uplink", &format!("udpout:127.0.0.1:{link_port}")])
+        .args(["--uplink", &format!("udpout:127.0.0.1:{meter_port}")])
         .args(["--key-file", &p(&key_file)])
         .args(["--spool", &p(&out.join("spool"))])
         .args(["--model", &p(&opts.model)])
@@ -256,6 +337,7 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     let telemetry_to: SocketAddr = ([127, 0, 0, 1], telemetry_port).into();
     let n_frames = tr.frame_count();
     let vp = Viewport::full(scene.camera());
+    let mut last_frame_at_s = 0.0;
     let bars = MultiProgress::new();
     if !opts.progress {
         bars.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -287,12 +369,13 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
             .write_all(&view.canvas.rgb)
             .context("writing a frame to the onboard")?;
         frame_bar.inc(1);
+        last_frame_at_s = wall0.elapsed().as_secs_f64();
         span_bar.set_position(solved.load(Ordering::Relaxed).min(world.spans.len() as u64));
         if opts.restart_ground_at_frame == Some(k + 1) {
             frame_bar.set_message("ground killed and restarted");
             let _ = ground.child.kill();
             let _ = ground.child.wait();
-            ground = spawn_ground(&opts.exe, &ground_args, solved.clone())?;
+            ground = spawn_ground(&opts.exe, &ground_args, solved.clone(), log.clone(), wall0)?;
         }
     }
     // A little telemetry past the last frame so its pose is bracketed.
@@ -307,6 +390,8 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     frame_bar.set_message("waiting for the onboard to drain");
     let status = onboard.wait()?;
     let onboard_report = onboard_reader.join().ok().flatten();
+    let link = meter.counts();
+    meter.stop();
     if !status.success() {
         bail!("the onboard failed: {status}");
     }
@@ -330,5 +415,9 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
         frames: n_frames,
         onboard_report,
         wall_s: wall0.elapsed().as_secs_f64(),
+        flight_s: n_frames as f64 / s.flight.frame_rate_hz,
+        link,
+        solved: log.lock().map(|l| l.clone()).unwrap_or_default(),
+        last_frame_at_s,
     })
 }
