@@ -111,7 +111,7 @@ pub fn judge(case: &BenchCase, acc: &Accuracy) -> Verdict {
     if acc.n_missing > 0 {
         misses.push(format!("{} span-phase(s) not measured", acc.n_missing));
     }
-    if !(acc.max_abs_error_pct <= case.max_abs_error_pct) {
+    if acc.max_abs_error_pct.is_nan() || acc.max_abs_error_pct > case.max_abs_error_pct {
         misses.push(format!(
             "max |error| {:.2} % > {:.2} % (by {:.2} points)",
             acc.max_abs_error_pct,
@@ -120,7 +120,7 @@ pub fn judge(case: &BenchCase, acc: &Accuracy) -> Verdict {
         ));
     }
     if let Some(m) = case.max_mean_abs_error_m
-        && !(acc.mean_abs_error_m < m)
+        && (acc.mean_abs_error_m.is_nan() || acc.mean_abs_error_m >= m)
     {
         misses.push(format!(
             "mean |error| {:.3} m ≥ {m:.3} m (by {:.3} m)",
