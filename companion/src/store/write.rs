@@ -1,6 +1,6 @@
 //! Writing to the store: batched packet commits (ack only after commit) and solutions.
 
-use rusqlite::{OptionalExtension, Transaction, params};
+use rusqlite::{OptionalExtension, Transaction, TransactionBehavior, params};
 
 use super::records::*;
 use super::{Store, StoreError, json_to_text, u64_to_sql};
@@ -29,7 +29,12 @@ impl Store {
     /// the batch is committed and the caller may acknowledge every packet of it; on `Err` nothing of the
     /// batch is stored.
     pub fn commit_batch(&mut self, packets: &[IncomingPacket]) -> Result<BatchOutcome, StoreError> {
-        let tx = self.conn.transaction()?;
+        // IMMEDIATE: the ingest and the solve worker write through separate connections. A deferred
+        // transaction that reads before it writes fails with SQLITE_BUSY at the read→write upgrade
+        // without waiting on the busy timeout, so take the write lock (waiting for it) up front.
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)?;
         let mut outcome = BatchOutcome::default();
         let mut updated = std::collections::BTreeSet::new();
         for packet in packets {
@@ -98,7 +103,9 @@ impl Store {
         summary: &serde_json::Value,
         spans: &[SpanRecord],
     ) -> Result<i64, StoreError> {
-        let tx = self.conn.transaction()?;
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)?;
         tx.execute(
             "INSERT INTO solutions (session_id, created_unix_ms, n_keyframes, settings_json, summary_json)
              VALUES (?1, ?2, ?3, ?4, ?5)",
