@@ -13,6 +13,7 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::seq::IndexedRandom;
@@ -24,6 +25,7 @@ use serde::Serialize;
 use crate::render::background::{Cover, hash};
 use crate::render::effects::Effects;
 use crate::render::parts::SpacerStyle;
+use crate::render::textures::{PhotoTextures, TextureError};
 use crate::render::{CameraPose, RenderOptions, Scene, Viewport};
 use crate::scenario::{
     CameraSpec, ConductorSpec, FlightSpec, GroundWireSpec, LineSpec, OriginSpec, PhaseSpec,
@@ -82,6 +84,9 @@ pub enum DatasetError {
     /// Bad parameters.
     #[error("bad dataset parameters: {0}")]
     Params(String),
+    /// The photo textures cannot be used.
+    #[error(transparent)]
+    Textures(#[from] TextureError),
 }
 
 /// Export parameters.
@@ -101,6 +106,9 @@ pub struct DatasetConfig {
     pub covers: Vec<Cover>,
     /// Tiles per randomised world.
     pub tiles_per_world: usize,
+    /// Directory of photo textures used as extra land cover (see [`crate::render::textures`]); `None` = the
+    /// procedural covers only (the default, and the output is then unchanged).
+    pub textures: Option<PathBuf>,
 }
 
 /// A COCO image record.
@@ -214,6 +222,11 @@ pub fn coco_rle_decode(s: &str) -> Vec<i64> {
     }
     counts
 }
+
+/// Share of the land-cover cells drawn with photo textures when a texture directory is given (per world,
+/// uniform in this range).
+const PHOTO_SHARE_MIN: f64 = 0.25;
+const PHOTO_SHARE_MAX: f64 = 0.6;
 
 /// A randomised one- or two-span world for training.
 fn random_scenario(rng: &mut ChaCha8Rng, seed: u64, covers: &[Cover]) -> Scenario {
@@ -413,14 +426,22 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
     };
     let camera = CameraModel::phantom4rtk();
     let t = cfg.tile;
+    let photos = match &cfg.textures {
+        Some(dir) => Some(Arc::new(PhotoTextures::load_dir(dir)?)),
+        None => None,
+    };
+    let mut info = serde_json::json!({
+        "description": format!("sagscope-sim {split} tiles"),
+        "seed": cfg.seed,
+        "tile": t,
+        "covers": covers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "classes": {"0": "background", "1": "conductor", "2": "spacer"},
+    });
+    if let (Some(p), Some(obj)) = (&photos, info.as_object_mut()) {
+        obj.insert("photo_textures".into(), serde_json::json!(p.names()));
+    }
     let mut coco = Coco {
-        info: serde_json::json!({
-            "description": format!("sagscope-sim {split} tiles"),
-            "seed": cfg.seed,
-            "tile": t,
-            "covers": covers.iter().map(|c| c.name()).collect::<Vec<_>>(),
-            "classes": {"0": "background", "1": "conductor", "2": "spacer"},
-        }),
+        info,
         images: Vec::new(),
         annotations: Vec::new(),
         categories: vec![CocoCategory {
@@ -455,6 +476,13 @@ pub fn export(cfg: &DatasetConfig) -> Result<(usize, usize), DatasetError> {
         let mut scene = Scene::new(world, camera, &cell_covers, wseed);
         let g = rng.random_range(0.7..1.3);
         scene.shader_mut().gain = [g, g, g];
+        if let Some(p) = &photos {
+            // From the world seed, not the tile stream: images change, masks and annotations do not.
+            let share = PHOTO_SHARE_MIN
+                + (hash(wseed ^ 0x7e47) & 0xffff) as f64 / 65535.0
+                    * (PHOTO_SHARE_MAX - PHOTO_SHARE_MIN);
+            scene.shader_mut().set_photos(Some(Arc::clone(p)), share);
+        }
         let spacers: Vec<_> = scene.world().spacers().map(|s| s.centre_enu).collect();
         for _ in 0..per_world {
             if written >= cfg.count {
@@ -616,6 +644,86 @@ mod tests {
     }
 
     #[test]
+    fn photo_textures_change_the_images_not_the_annotations() {
+        let tex = tempfile::tempdir().unwrap();
+        // A small generated texture directory: a greyscale noise patch and a colour brick-like pattern.
+        let mut grey = image::GrayImage::new(64, 64);
+        for (x, y, p) in grey.enumerate_pixels_mut() {
+            p.0 = [(hash(u64::from(x) * 131 + u64::from(y)) % 200) as u8 + 30];
+        }
+        grey.save(tex.path().join("noise.png")).unwrap();
+        let mut brick = image::RgbImage::new(48, 32);
+        for (x, y, p) in brick.enumerate_pixels_mut() {
+            let mortar = y % 8 == 0 || (x + if (y / 8) % 2 == 0 { 0 } else { 8 }) % 16 == 0;
+            p.0 = if mortar {
+                [200, 200, 190]
+            } else {
+                [150, 60, 40]
+            };
+        }
+        brick.save(tex.path().join("brick.png")).unwrap();
+        let run = |textures: Option<PathBuf>| {
+            let dir = tempfile::tempdir().unwrap();
+            let cfg = DatasetConfig {
+                out: dir.path().to_path_buf(),
+                count: 8,
+                tile: 64,
+                seed: 4,
+                split: Split::Train,
+                covers: vec![Cover::Grass, Cover::Soil],
+                tiles_per_world: 4,
+                textures,
+            };
+            export(&cfg).unwrap();
+            let json: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(dir.path().join("instances_train.json")).unwrap(),
+            )
+            .unwrap();
+            let images: Vec<Vec<u8>> = (1..=8)
+                .map(|k| {
+                    image::open(dir.path().join(format!("images/train_{k:06}.png")))
+                        .unwrap()
+                        .to_rgb8()
+                        .into_raw()
+                })
+                .collect();
+            let masks: Vec<Vec<u8>> = (1..=8)
+                .map(|k| std::fs::read(dir.path().join(format!("masks/train_{k:06}.png"))).unwrap())
+                .collect();
+            (json, images, masks)
+        };
+        let (plain, plain_img, plain_mask) = run(None);
+        let (photo, photo_img, photo_mask) = run(Some(tex.path().to_path_buf()));
+        assert_eq!(plain["annotations"], photo["annotations"]);
+        assert_eq!(plain_mask, photo_mask);
+        assert!(plain["info"].get("photo_textures").is_none());
+        assert_eq!(
+            photo["info"]["photo_textures"],
+            serde_json::json!(["brick", "noise"])
+        );
+        let changed = plain_img
+            .iter()
+            .zip(&photo_img)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert!(changed >= 3, "photo cells show in {changed} of 8 tiles");
+        // A bad directory is a typed error, not a panic.
+        let dir = tempfile::tempdir().unwrap();
+        let err = export(&DatasetConfig {
+            out: dir.path().to_path_buf(),
+            count: 1,
+            tile: 64,
+            seed: 1,
+            split: Split::Train,
+            covers: Vec::new(),
+            tiles_per_world: 1,
+            textures: Some(dir.path().join("nope")),
+        })
+        .unwrap_err();
+        assert!(matches!(err, DatasetError::Textures(_)), "{err}");
+    }
+
+    #[test]
     fn export_writes_tiles_masks_and_coco() {
         let dir = tempfile::tempdir().unwrap();
         let cfg = DatasetConfig {
@@ -626,6 +734,7 @@ mod tests {
             split: Split::Train,
             covers: Vec::new(),
             tiles_per_world: 3,
+            textures: None,
         };
         let (n, ann) = export(&cfg).unwrap();
         assert_eq!(n, 6);

@@ -6,16 +6,10 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use crate::link::{ImpairedChannel, LinkCounters, LinkImpairment};
+use crate::link::{DuplexCounters, ImpairedChannel, LinkImpairment};
 
-/// Counters of both directions.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct ForwarderCounters {
-    /// listen → forward.
-    pub uplink: LinkCounters,
-    /// forward → listen peer.
-    pub downlink: LinkCounters,
-}
+/// Counters of both directions: `uplink` = listen → forward, `downlink` = forward → listen peer.
+pub type ForwarderCounters = DuplexCounters;
 
 /// Runs the forwarder for `seconds` (or forever).
 pub fn run(

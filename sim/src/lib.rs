@@ -7,7 +7,8 @@
 //!   spacer centres, visibility).
 //! - [`dataset`]: training tiles (PNG + mask PNG + COCO JSON) with domain randomisation.
 //! - [`flight`], [`sensors`], [`autopilot`]: trajectory, sensor noise and the MAVLink 2 autopilot emulator.
-//! - [`link`], [`forwarder`]: the impaired radio link.
+//! - [`link`], [`forwarder`], [`impaired_link`]: the impaired radio link (one seeded model; a UDP forwarder and
+//!   a middleware over the protocol's `Link` trait).
 //! - [`ledger`]: writers of `towers.csv`, `terrain.csv` and `truth.json`.
 
 pub mod autopilot;
@@ -16,6 +17,7 @@ pub mod cli;
 pub mod dataset;
 pub mod flight;
 pub mod forwarder;
+pub mod impaired_link;
 pub mod ledger;
 pub mod link;
 pub mod render;

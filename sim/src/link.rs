@@ -3,7 +3,8 @@
 //! Packets go through, in order: a token-bucket bandwidth cap with a bounded queue (tail drop), loss
 //! (Bernoulli, or Gilbert–Elliott bursts), latency with jitter (order kept unless a packet is picked for
 //! reordering, which delays it by `reorder_delay_ms`), duplication and single-bit corruption. Time is passed in
-//! (microseconds), so the same scheduler drives the UDP forwarder in wall-clock time and tests in simulated time.
+//! (microseconds), so the same scheduler drives the UDP forwarder in wall-clock time, the
+//! [`crate::impaired_link::ImpairedLink`] middleware in tokio time, and tests in simulated time.
 
 use std::collections::BinaryHeap;
 
@@ -142,6 +143,15 @@ pub struct LinkCounters {
     pub corrupted: u64,
     /// Packets handed out by [`ImpairedChannel::poll`].
     pub delivered: u64,
+}
+
+/// Counters of both directions of a link (the forwarder's and the [`crate::impaired_link::ImpairedLink`]'s).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct DuplexCounters {
+    /// Towards the far end (listen → forward; middleware sends → inner link).
+    pub uplink: LinkCounters,
+    /// Back from the far end.
+    pub downlink: LinkCounters,
 }
 
 #[derive(Debug, PartialEq, Eq)]

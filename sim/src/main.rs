@@ -73,6 +73,10 @@ enum Command {
         /// Tiles per randomised world.
         #[arg(long, default_value_t = 8)]
         tiles_per_world: usize,
+        /// Directory of photo textures (PNG/JPEG, e.g. from `training/textures.py`) used as extra land cover
+        /// with random scale, rotation and colour jitter; off by default.
+        #[arg(long)]
+        textures: Option<PathBuf>,
     },
     /// Emit the autopilot's MAVLink 2 telemetry of a scenario.
     Autopilot {
@@ -238,6 +242,7 @@ fn main() -> Result<()> {
             split,
             backgrounds,
             tiles_per_world,
+            textures,
         } => {
             let mut covers = Vec::new();
             for b in &backgrounds {
@@ -254,6 +259,7 @@ fn main() -> Result<()> {
                 split,
                 covers,
                 tiles_per_world,
+                textures,
             };
             let t0 = std::time::Instant::now();
             let (n, ann) = sagscope_sim::dataset::export(&cfg)?;

@@ -3,14 +3,16 @@
 //!
 //! The ground position under every pixel comes from exact rays (through the full distortion model) on a
 //! 16-pixel grid, intersected with the terrain and bilinearly interpolated in between: cheap and consistent
-//! from frame to frame, so the background moves like real ground.
+//! from frame to frame, so the background moves like real ground. Colours are shaded adaptively (exactly at
+//! 4-pixel block corners, interpolated inside flat blocks, exactly per pixel elsewhere); see [`fill_background`].
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
 
 use crate::render::raster::Canvas;
+use crate::render::textures::PhotoTextures;
 use crate::terrain::Terrain;
 
 /// A land-cover class.
@@ -111,11 +113,19 @@ pub fn hash(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
+/// `x.floor()` without the libm call (x86-64 without SSE4.1 has no rounding instruction); the same value for
+/// every finite `x` in the i64 range.
+#[inline]
+fn fast_floor(x: f64) -> f64 {
+    let i = x as i64;
+    (i - i64::from(x < i as f64)) as f64
+}
+
 #[inline]
 fn noise(e: f64, n: f64, scale: f64) -> f32 {
     let t = noise_table();
     let (x, y) = (e * scale, n * scale);
-    let (fx, fy) = (x.floor(), y.floor());
+    let (fx, fy) = (fast_floor(x), fast_floor(y));
     let (tx, ty) = ((x - fx) as f32, (y - fy) as f32);
     let (ix, iy) = (
         fx as i64 as usize & (NOISE_N - 1),
@@ -147,7 +157,21 @@ pub struct GroundShader {
     seed: u64,
     /// Global colour gain per channel (lighting / white balance).
     pub gain: [f32; 3],
+    /// Photo textures used for a share of the land-cover cells (training data), if any.
+    photos: Option<Arc<PhotoTextures>>,
+    /// Share of the cells drawn with a photo texture, 0..1.
+    photo_share: f64,
 }
+
+/// Earthy tints of greyscale photo textures (meadow, dry grass, soil, sand, rock, moss).
+const PHOTO_TINTS: [[f32; 3]; 6] = [
+    [0.3, 0.42, 0.16],
+    [0.46, 0.44, 0.26],
+    [0.42, 0.32, 0.2],
+    [0.6, 0.55, 0.42],
+    [0.5, 0.5, 0.48],
+    [0.22, 0.3, 0.14],
+];
 
 fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [
@@ -196,7 +220,50 @@ impl GroundShader {
             rot: (a.cos(), a.sin()),
             seed,
             gain: [1.0; 3],
+            photos: None,
+            photo_share: 0.0,
         }
+    }
+
+    /// Draws a share (0..1) of the land-cover cells with photo textures, each cell with its own texture,
+    /// scale (4–30 mm per texel), rotation, brightness and colour jitter, all from the cell hash (no other
+    /// randomness is consumed). `None` turns photo cells off.
+    pub fn set_photos(&mut self, photos: Option<Arc<PhotoTextures>>, share: f64) {
+        self.photo_share = if photos.is_some() {
+            share.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self.photos = photos;
+    }
+
+    /// Colour of a photo-textured cell with hash `h` at (east, north).
+    fn photo_cell(&self, photos: &PhotoTextures, h: u64, e: f64, n: f64) -> [f32; 3] {
+        let k = hash(h ^ 0x9407);
+        let tex = photos.get((k % 4093) as usize);
+        let unit = |bits: u64| (bits & 0xffff) as f64 / 65535.0;
+        // Metres per texel, log-uniform in 4..30 mm; rotation; offset inside the texture.
+        let m_per_texel = (0.004f64.ln() + unit(k >> 12) * (0.03f64.ln() - 0.004f64.ln())).exp();
+        let angle = unit(k >> 28) * std::f64::consts::TAU;
+        let (c, s) = (angle.cos(), angle.sin());
+        let (s_tx, t_tx) = (
+            (e * c + n * s) / m_per_texel + unit(k >> 44) * tex.width as f64,
+            (-e * s + n * c) / m_per_texel,
+        );
+        let texel = tex.sample(s_tx, t_tx);
+        let k2 = hash(k);
+        let brightness = 0.75 + unit(k2) as f32 * 0.5;
+        let base = if tex.grey {
+            PHOTO_TINTS[(k2 >> 16) as usize % PHOTO_TINTS.len()]
+        } else {
+            [0.4, 0.38, 0.32]
+        };
+        let jitter = |bits: u64| 0.88 + unit(bits) as f32 * 0.24;
+        [
+            texel[0] * base[0] * brightness * jitter(k2 >> 20),
+            texel[1] * base[1] * brightness * jitter(k2 >> 36),
+            texel[2] * base[2] * brightness * jitter(k2 >> 48),
+        ]
     }
 
     /// Linear RGB (0..1) of the ground at (east, north).
@@ -212,12 +279,17 @@ impl GroundShader {
         }
         let (c, s) = self.rot;
         let (u, v) = (e * c + n * s, -e * s + n * c);
-        let (cu, cv) = ((u / self.cell_m).floor(), (v / self.cell_m).floor());
+        let (cu, cv) = (fast_floor(u / self.cell_m), fast_floor(v / self.cell_m));
         let h = hash(self.seed ^ ((cu as i64 as u64) << 32) ^ (cv as i64 as u64 & 0xffff_ffff));
         let cover = self.covers[(h % self.covers.len() as u64) as usize];
         let (lu, lv) = (u - cu * self.cell_m, v - cv * self.cell_m);
         let tint = 0.9 + ((h >> 20) & 0xff) as f32 / 255.0 * 0.2;
-        let out = self.cell(cover, e, n, lu, lv, h);
+        let out = match &self.photos {
+            Some(photos) if ((h >> 48) & 0xffff) as f64 / 65536.0 < self.photo_share => {
+                self.photo_cell(photos, h, e, n)
+            }
+            _ => self.cell(cover, e, n, lu, lv, h),
+        };
         let g = self.gain;
         [
             out[0] * tint * g[0],
@@ -366,8 +438,257 @@ fn ground_hit(
     Some((p.x, p.y, t))
 }
 
+/// Side of the ray-node grid, pixels (exact rays through the distortion model, bilinear in between).
+const NODE_STEP: usize = 16;
+/// Side of an adaptive shading block, pixels.
+pub const BLOCK_PX: usize = 4;
+/// A block whose four corner colours differ by less than this (any channel, 0..1) is bilinearly interpolated
+/// from them; otherwise (edges, fine texture, the horizon) every pixel of it is shaded exactly.
+pub const FLAT_TOLERANCE: f32 = 0.02;
+
+/// Floor of `a / b` for a positive `b`.
+fn floor_div(a: i64, b: i64) -> i64 {
+    a.div_euclid(b)
+}
+
+/// The exact ground rays of a canvas on the node grid (aligned to full-frame multiples of [`NODE_STEP`], so a
+/// tile sees the same nodes as the frame it is cut from).
+struct RayGrid {
+    /// Full-frame pixel of node (0, 0).
+    u0: i64,
+    v0: i64,
+    cols: usize,
+    nodes: Vec<Option<(f64, f64, f64)>>,
+}
+
+impl RayGrid {
+    fn new(
+        canvas: &Canvas,
+        camera: &CameraModel,
+        world_from_camera: &UnitQuaternion<f64>,
+        centre: &Vector3<f64>,
+        terrain: &Terrain,
+        margin_px: usize,
+    ) -> Self {
+        let step = NODE_STEP as i64;
+        let u0 = floor_div(i64::from(canvas.x0), step) * step;
+        let v0 = floor_div(i64::from(canvas.y0), step) * step;
+        let span = |origin: i64, start: i32, len: usize| {
+            ((i64::from(start) + (len + margin_px) as i64 - origin) / step) as usize + 2
+        };
+        let cols = span(u0, canvas.x0, canvas.width);
+        let rows = span(v0, canvas.y0, canvas.height);
+        let nodes = (0..rows)
+            .flat_map(|j| (0..cols).map(move |i| (i, j)))
+            .map(|(i, j)| {
+                let u = (u0 + i as i64 * step) as f64;
+                let v = (v0 + j as i64 * step) as f64;
+                ground_hit(camera, world_from_camera, centre, terrain, u, v)
+            })
+            .collect();
+        Self {
+            u0,
+            v0,
+            cols,
+            nodes,
+        }
+    }
+
+    /// Ground (east, north, range) under full-frame pixel (u, v), or `None` where a neighbouring ray misses.
+    #[inline]
+    fn at(&self, u: i64, v: i64) -> Option<(f64, f64, f64)> {
+        let step = NODE_STEP as i64;
+        let (du, dv) = (u - self.u0, v - self.v0);
+        let (i, j) = ((du / step) as usize, (dv / step) as usize);
+        let tx = (du % step) as f64 / NODE_STEP as f64;
+        let ty = (dv % step) as f64 / NODE_STEP as f64;
+        let k = j * self.cols + i;
+        let (a, b, c, d) = (
+            self.nodes.get(k).copied().flatten()?,
+            self.nodes.get(k + 1).copied().flatten()?,
+            self.nodes.get(k + self.cols).copied().flatten()?,
+            self.nodes.get(k + self.cols + 1).copied().flatten()?,
+        );
+        let w = [
+            (1.0 - tx) * (1.0 - ty),
+            tx * (1.0 - ty),
+            (1.0 - tx) * ty,
+            tx * ty,
+        ];
+        Some((
+            a.0 * w[0] + b.0 * w[1] + c.0 * w[2] + d.0 * w[3],
+            a.1 * w[0] + b.1 * w[1] + c.1 * w[2] + d.1 * w[3],
+            a.2 * w[0] + b.2 * w[1] + c.2 * w[2] + d.2 * w[3],
+        ))
+    }
+}
+
+const HAZE: [f32; 3] = [0.7, 0.75, 0.82];
+const SKY_TOP: [f32; 3] = [0.45, 0.6, 0.85];
+
+/// Hazed ground colour under a full-frame pixel, `None` for sky.
+#[inline]
+fn ground_colour(grid: &RayGrid, shader: &GroundShader, u: i64, v: i64) -> Option<[f32; 3]> {
+    let (e, n, r) = grid.at(u, v)?;
+    let g = shader.shade(e, n);
+    let fog = (1.0 - (-r / 4000.0).exp()) as f32;
+    Some(mix(g, HAZE, fog))
+}
+
+#[inline]
+fn sky_colour(camera: &CameraModel, v: i64) -> [f32; 3] {
+    let t = v as f32 / camera.height_px as f32;
+    mix(SKY_TOP, HAZE, t.clamp(0.0, 1.0))
+}
+
+#[inline]
+fn put(rgb: &mut [u8], o: usize, c: [f32; 3]) {
+    rgb[o] = (c[0].clamp(0.0, 1.0) * 255.0) as u8;
+    rgb[o + 1] = (c[1].clamp(0.0, 1.0) * 255.0) as u8;
+    rgb[o + 2] = (c[2].clamp(0.0, 1.0) * 255.0) as u8;
+}
+
 /// Fills the canvas with the ground (or sky) seen from the camera.
+///
+/// Adaptive: colours are shaded exactly at the corners of [`BLOCK_PX`]-pixel blocks (aligned to the full frame);
+/// a block whose corners are all ground and agree within [`FLAT_TOLERANCE`] is filled by bilinear interpolation
+/// of them, any other block (land-cover and road edges, fine texture, the horizon) is split in four (and
+/// interpolated where a quarter is flat), down to 2×2 blocks whose pixels are shaded exactly like
+/// [`fill_background_reference`]. Deterministic, and a tile gets the same background as the same
+/// pixels of the full frame.
 pub fn fill_background(
+    canvas: &mut Canvas,
+    camera: &CameraModel,
+    world_from_camera: &UnitQuaternion<f64>,
+    centre: &Vector3<f64>,
+    terrain: &Terrain,
+    shader: &GroundShader,
+) {
+    if canvas.width == 0 || canvas.height == 0 {
+        return;
+    }
+    let grid = RayGrid::new(canvas, camera, world_from_camera, centre, terrain, BLOCK_PX);
+    let b = BLOCK_PX as i64;
+    let (x0, y0) = (i64::from(canvas.x0), i64::from(canvas.y0));
+    let (x1, y1) = (x0 + canvas.width as i64, y0 + canvas.height as i64);
+    // Block corners at full-frame multiples of the block size covering the canvas.
+    let (bu0, bv0) = (floor_div(x0, b) * b, floor_div(y0, b) * b);
+    let corners = ((x1 - bu0 + b - 1) / b) as usize + 1;
+    let corner_row = |v: i64, out: &mut Vec<Option<[f32; 3]>>| {
+        out.clear();
+        out.extend((0..corners).map(|k| ground_colour(&grid, shader, bu0 + k as i64 * b, v)));
+    };
+    let (mut top, mut bottom) = (Vec::with_capacity(corners), Vec::with_capacity(corners));
+    corner_row(bv0, &mut top);
+    let fill = BlockFill {
+        grid: &grid,
+        shader,
+        camera,
+        x0,
+        y0,
+        x1,
+        y1,
+        width: canvas.width,
+    };
+    let mut cv = bv0;
+    while cv < y1 {
+        corner_row(cv + b, &mut bottom);
+        for k in 0..corners - 1 {
+            let cu = bu0 + k as i64 * b;
+            let c = [top[k], top[k + 1], bottom[k], bottom[k + 1]];
+            fill.block(&mut canvas.rgb, cu, cv, b, c);
+        }
+        std::mem::swap(&mut top, &mut bottom);
+        cv += b;
+    }
+}
+
+/// The corner colours of a block if they are all ground and agree within [`FLAT_TOLERANCE`].
+#[inline]
+fn flat_corners(c: [Option<[f32; 3]>; 4]) -> Option<[[f32; 3]; 4]> {
+    let [Some(a), Some(b), Some(d), Some(e)] = c else {
+        return None;
+    };
+    let (mut lo, mut hi) = (a, a);
+    for q in [b, d, e] {
+        for ch in 0..3 {
+            lo[ch] = lo[ch].min(q[ch]);
+            hi[ch] = hi[ch].max(q[ch]);
+        }
+    }
+    (0..3)
+        .all(|ch| hi[ch] - lo[ch] < FLAT_TOLERANCE)
+        .then_some([a, b, d, e])
+}
+
+/// One adaptive background fill: a quadtree over each block.
+struct BlockFill<'a> {
+    grid: &'a RayGrid,
+    shader: &'a GroundShader,
+    camera: &'a CameraModel,
+    x0: i64,
+    y0: i64,
+    x1: i64,
+    y1: i64,
+    width: usize,
+}
+
+impl BlockFill<'_> {
+    /// Fills the `s`-pixel block at full-frame (cu, cv) whose corner colours (top left, top right, bottom left,
+    /// bottom right; `None` = sky) are `c`: interpolated when flat, else split in four down to 2×2 blocks,
+    /// whose pixels get their exact colour.
+    fn block(&self, rgb: &mut [u8], cu: i64, cv: i64, s: i64, c: [Option<[f32; 3]>; 4]) {
+        let (xa, xb) = (cu.max(self.x0), (cu + s).min(self.x1));
+        let (ya, yb) = (cv.max(self.y0), (cv + s).min(self.y1));
+        if xa >= xb || ya >= yb {
+            return;
+        }
+        let at =
+            |u: i64, v: i64| 3 * ((v - self.y0) as usize * self.width + (u - self.x0) as usize);
+        let flat = flat_corners(c);
+        if s <= 2 && flat.is_none() {
+            // Exact pixels (the top-left one is the known corner).
+            for v in ya..yb {
+                for u in xa..xb {
+                    let colour = if (u, v) == (cu, cv) {
+                        c[0]
+                    } else {
+                        ground_colour(self.grid, self.shader, u, v)
+                    };
+                    put(
+                        rgb,
+                        at(u, v),
+                        colour.unwrap_or_else(|| sky_colour(self.camera, v)),
+                    );
+                }
+            }
+            return;
+        }
+        if let Some([a, b, d, e]) = flat {
+            let inv = 1.0 / s as f32;
+            for v in ya..yb {
+                let ty = (v - cv) as f32 * inv;
+                let (l, r) = (mix(a, d, ty), mix(b, e, ty));
+                for u in xa..xb {
+                    put(rgb, at(u, v), mix(l, r, (u - cu) as f32 * inv));
+                }
+            }
+            return;
+        }
+        let h = s / 2;
+        let g = |du: i64, dv: i64| ground_colour(self.grid, self.shader, cu + du, cv + dv);
+        let (top, left, mid, right, bottom) = (g(h, 0), g(0, h), g(h, h), g(s, h), g(h, s));
+        self.block(rgb, cu, cv, h, [c[0], top, left, mid]);
+        self.block(rgb, cu + h, cv, h, [top, c[1], mid, right]);
+        self.block(rgb, cu, cv + h, h, [left, mid, c[2], bottom]);
+        self.block(rgb, cu + h, cv + h, h, [mid, right, bottom, c[3]]);
+    }
+}
+
+/// The reference background fill: every pixel shaded on its own (the path before the adaptive fill). Kept as
+/// the oracle of [`fill_background`]'s tests and as the baseline of the renderer benchmark.
+#[doc(hidden)]
+pub fn fill_background_reference(
     canvas: &mut Canvas,
     camera: &CameraModel,
     world_from_camera: &UnitQuaternion<f64>,

@@ -43,32 +43,64 @@ impl Default for Effects {
     }
 }
 
-/// Applies the effects in camera order: optics (blur), exposure, noise, compression.
-pub fn apply(canvas: &mut Canvas, fx: &Effects) {
-    if fx.blur_px > 0 {
-        for _ in 0..2 {
-            box_blur(
-                &mut canvas.rgb,
-                canvas.width,
-                canvas.height,
-                fx.blur_px as usize,
-            );
+/// The exposure / white balance / gamma lookup table of each channel.
+fn tone_lut(fx: &Effects) -> [[u8; 256]; 3] {
+    let mut lut = [[0u8; 256]; 3];
+    for (ch, t) in lut.iter_mut().enumerate() {
+        for (v, o) in t.iter_mut().enumerate() {
+            let x = (v as f32 / 255.0 * fx.exposure * fx.white_balance[ch]).clamp(0.0, 1.0);
+            *o = (x.powf(1.0 / fx.gamma) * 255.0 + 0.5) as u8;
         }
     }
-    let lut: Vec<[u8; 256]> = (0..3)
-        .map(|ch| {
-            let mut t = [0u8; 256];
-            for (v, o) in t.iter_mut().enumerate() {
-                let x = (v as f32 / 255.0 * fx.exposure * fx.white_balance[ch]).clamp(0.0, 1.0);
-                *o = (x.powf(1.0 / fx.gamma) * 255.0 + 0.5) as u8;
+    lut
+}
+
+/// Sensor noise of one channel: sum of two uniforms from 10-bit fields of the pixel hash (triangular,
+/// σ = 1/√6 of the half-range), scaled to σ grey levels.
+#[inline]
+fn channel_noise(h: u64, ch: usize, sigma: f32) -> f32 {
+    let a = ((h >> (ch * 20)) & 0x3ff) as f32 / 1023.0;
+    let b = ((h >> (ch * 20 + 10)) & 0x3ff) as f32 / 1023.0;
+    (a + b - 1.0) * sigma * 2.449
+}
+
+/// Applies the effects in camera order: optics (blur), exposure, noise, compression.
+pub fn apply(canvas: &mut Canvas, fx: &Effects) {
+    blur(canvas, fx);
+    let lut = tone_lut(fx);
+    let sigma = fx.noise_sigma;
+    let w = canvas.width;
+    if w > 0 {
+        for (y, row) in canvas.rgb.chunks_exact_mut(3 * w).enumerate() {
+            // Noise keyed on the full-frame pixel position, so a tile matches the frame it was cut from.
+            let yk = fx.seed ^ (((y as i64 + i64::from(canvas.y0)) as u64) << 32);
+            for (x, px) in (i64::from(canvas.x0)..).zip(row.chunks_exact_mut(3)) {
+                if sigma > 0.0 {
+                    let h = hash(yk ^ (x as u64 & 0xffff_ffff));
+                    for (ch, v) in px.iter_mut().enumerate() {
+                        let out = f32::from(lut[ch][*v as usize]) + channel_noise(h, ch, sigma);
+                        *v = out.clamp(0.0, 255.0) as u8;
+                    }
+                } else {
+                    for (ch, v) in px.iter_mut().enumerate() {
+                        *v = lut[ch][*v as usize];
+                    }
+                }
             }
-            t
-        })
-        .collect();
+        }
+    }
+    compress(canvas, fx);
+}
+
+/// [`apply`] as it was before the row loop (a division per pixel), kept as the oracle of its test and the
+/// baseline of the renderer benchmark.
+#[doc(hidden)]
+pub fn apply_reference(canvas: &mut Canvas, fx: &Effects) {
+    blur(canvas, fx);
+    let lut = tone_lut(fx);
     let sigma = fx.noise_sigma;
     let (w, x0, y0) = (canvas.width, canvas.x0, canvas.y0);
     for (i, px) in canvas.rgb.chunks_exact_mut(3).enumerate() {
-        // Noise keyed on the full-frame pixel position, so a tile matches the frame it was cut from.
         let (x, y) = (
             (i % w) as i64 + i64::from(x0),
             (i / w) as i64 + i64::from(y0),
@@ -81,14 +113,28 @@ pub fn apply(canvas: &mut Canvas, fx: &Effects) {
         for (ch, v) in px.iter_mut().enumerate() {
             let mut out = f32::from(lut[ch][*v as usize]);
             if sigma > 0.0 {
-                // Sum of two uniforms (triangular, σ = 1/√6 of the half-range) scaled to σ.
-                let a = ((h >> (ch * 20)) & 0x3ff) as f32 / 1023.0;
-                let b = ((h >> (ch * 20 + 10)) & 0x3ff) as f32 / 1023.0;
-                out += (a + b - 1.0) * sigma * 2.449;
+                out += channel_noise(h, ch, sigma);
             }
             *v = out.clamp(0.0, 255.0) as u8;
         }
     }
+    compress(canvas, fx);
+}
+
+fn blur(canvas: &mut Canvas, fx: &Effects) {
+    if fx.blur_px > 0 {
+        for _ in 0..2 {
+            box_blur(
+                &mut canvas.rgb,
+                canvas.width,
+                canvas.height,
+                fx.blur_px as usize,
+            );
+        }
+    }
+}
+
+fn compress(canvas: &mut Canvas, fx: &Effects) {
     if fx.jpeg_quality > 0
         && let Some(rgb) =
             jpeg_round_trip(&canvas.rgb, canvas.width, canvas.height, fx.jpeg_quality)
@@ -167,6 +213,34 @@ mod tests {
             / n;
         assert!((mean - 128.0).abs() < 0.6, "{mean}");
         assert!((var.sqrt() - 4.0).abs() < 0.4, "{}", var.sqrt());
+    }
+
+    #[test]
+    fn row_loop_equals_the_reference_bit_for_bit() {
+        let mut a = Canvas::new(37, 1021, 97, 61);
+        for (i, v) in a.rgb.iter_mut().enumerate() {
+            *v = (hash(i as u64) & 0xff) as u8;
+        }
+        let mut b = a.clone();
+        for fx in [
+            Effects {
+                noise_sigma: 5.0,
+                exposure: 1.3,
+                gamma: 0.9,
+                white_balance: [1.05, 1.0, 0.93],
+                seed: 77,
+                ..Default::default()
+            },
+            Effects {
+                noise_sigma: 0.0,
+                exposure: 0.7,
+                ..Default::default()
+            },
+        ] {
+            apply(&mut a, &fx);
+            apply_reference(&mut b, &fx);
+            assert_eq!(a.rgb, b.rgb);
+        }
     }
 
     #[test]

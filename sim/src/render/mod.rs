@@ -14,6 +14,7 @@ pub mod background;
 pub mod effects;
 pub mod parts;
 pub mod raster;
+pub mod textures;
 
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
@@ -153,6 +154,8 @@ pub struct Scene {
     pub spacer_style: SpacerStyle,
     /// Conductor colour.
     pub conductor_rgb: [f32; 3],
+    /// Render with the per-pixel reference background and effects (benchmark baseline and test oracle).
+    reference_path: bool,
 }
 
 /// Frustum of a window in camera coordinates: bounds of x/z and y/z, and the near plane.
@@ -228,7 +231,15 @@ impl Scene {
             camera,
             spacer_style: SpacerStyle::default(),
             conductor_rgb: [0.6, 0.6, 0.58],
+            reference_path: false,
         }
+    }
+
+    /// Switches to the reference (pre-optimisation, per-pixel) background and effects: the benchmark's
+    /// baseline and the tests' oracle. Not for production use.
+    #[doc(hidden)]
+    pub fn set_reference_path(&mut self, on: bool) {
+        self.reference_path = on;
     }
 
     /// The world drawn.
@@ -360,7 +371,12 @@ impl Scene {
     /// Renders a window of the frame seen from `pose`.
     pub fn render(&self, pose: &CameraPose, opts: &RenderOptions, vp: &Viewport) -> RenderedView {
         let mut canvas = Canvas::new(vp.x0, vp.y0, vp.width as usize, vp.height as usize);
-        background::fill_background(
+        let fill = if self.reference_path {
+            background::fill_background_reference
+        } else {
+            background::fill_background
+        };
+        fill(
             &mut canvas,
             &self.camera,
             &pose.world_from_camera,
@@ -509,7 +525,11 @@ impl Scene {
             };
         }
         truths.retain(|t| t.visible_px > 0);
-        effects::apply(&mut canvas, &opts.effects);
+        if self.reference_path {
+            effects::apply_reference(&mut canvas, &opts.effects);
+        } else {
+            effects::apply(&mut canvas, &opts.effects);
+        }
         RenderedView {
             canvas,
             spacers: truths,
@@ -576,6 +596,126 @@ mod tests {
             checked += 1;
         }
         assert_eq!(checked, 4);
+    }
+
+    /// Per-channel absolute differences of two images: (mean, 99th percentile, max).
+    fn rgb_diff(a: &[u8], b: &[u8]) -> (f64, u8, u8) {
+        let mut d: Vec<u8> = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).collect();
+        let mean = d.iter().map(|v| f64::from(*v)).sum::<f64>() / d.len() as f64;
+        d.sort_unstable();
+        (mean, d[d.len() * 99 / 100], d[d.len() - 1])
+    }
+
+    #[test]
+    fn adaptive_background_matches_the_per_pixel_reference() {
+        let mut sc = scene();
+        let sp = sc.world().spacers().next().unwrap().centre_enu;
+        let mut opts = RenderOptions::default();
+        opts.effects.noise_sigma = 0.0;
+        // A survey-like oblique view (a central window), and a shallow one that sees the horizon and the sky (a
+        // full-height strip).
+        let views = [
+            (
+                Vector3::new(0.0, -30.0, 40.0),
+                Vector3::new(0.0, 40.0, 0.0),
+                Viewport {
+                    x0: 1280,
+                    y0: 720,
+                    width: 1280,
+                    height: 720,
+                },
+            ),
+            (
+                Vector3::new(0.0, -20.0, 12.0),
+                Vector3::new(0.0, 300.0, 0.0),
+                Viewport {
+                    x0: 1500,
+                    y0: 0,
+                    width: 640,
+                    height: 2160,
+                },
+            ),
+        ];
+        for (eye, target, vp) in views {
+            let pose = CameraPose::look_at(sp + eye, sp + target).unwrap();
+            sc.set_reference_path(true);
+            let reference = sc.render(&pose, &opts, &vp);
+            sc.set_reference_path(false);
+            let fast = sc.render(&pose, &opts, &vp);
+            // Masks and truth do not depend on the background at all.
+            assert_eq!(reference.canvas.class, fast.canvas.class);
+            assert_eq!(reference.canvas.instance, fast.canvas.instance);
+            assert_eq!(reference.spacers, fast.spacers);
+            let (mean, p99, max) = rgb_diff(&reference.canvas.rgb, &fast.canvas.rgb);
+            eprintln!("adaptive vs reference: mean {mean:.3}, p99 {p99}, max {max} grey levels");
+            // Measured on smoke.toml: mean 0.33 grey levels over a full oblique frame, 0.58 over this closer
+            // central window (99 % within 5 levels; the sensor noise alone is σ 2–6 levels).
+            assert!(
+                mean < 0.8 && p99 <= 6,
+                "mean {mean:.3}, p99 {p99}, max {max}"
+            );
+            // Same image statistics: mean brightness and texture (mean |horizontal gradient|) agree.
+            let stats = |rgb: &[u8]| {
+                let w = 3 * vp.width as usize;
+                let (mut sum, mut grad) = (0.0, 0.0);
+                for row in rgb.chunks_exact(w) {
+                    for k in 3..w {
+                        sum += f64::from(row[k]);
+                        grad += f64::from(row[k].abs_diff(row[k - 3]));
+                    }
+                }
+                let n = (rgb.len() / w * (w - 3)) as f64;
+                (sum / n, grad / n)
+            };
+            let (ra, rg) = stats(&reference.canvas.rgb);
+            let (fa, fg) = stats(&fast.canvas.rgb);
+            eprintln!("brightness {ra:.2} vs {fa:.2}, texture {rg:.3} vs {fg:.3}");
+            assert!((ra - fa).abs() < 0.2, "brightness {ra:.2} vs {fa:.2}");
+            // Measured: the adaptive fill keeps 83 % of the reference's pixel-level texture before sensor noise
+            // (mean |gradient| 0.93 vs 1.11 grey levels on the central window): flat blocks are interpolated.
+            assert!((rg - fg).abs() / rg < 0.2, "texture {rg:.3} vs {fg:.3}");
+        }
+    }
+
+    #[test]
+    fn a_tile_has_the_background_of_the_frame_it_is_cut_from() {
+        let sc = scene();
+        let sp = sc.world().spacers().next().unwrap().centre_enu;
+        let pose = CameraPose::look_at(
+            sp + Vector3::new(0.0, -30.0, 40.0),
+            sp + Vector3::new(0.0, 40.0, 0.0),
+        )
+        .unwrap();
+        let mut opts = RenderOptions::default();
+        opts.effects.noise_sigma = 3.0;
+        let frame = sc.render(&pose, &opts, &Viewport::full(sc.camera()));
+        // An odd offset: neither the node grid nor the shading blocks start at the tile's corner.
+        let vp = Viewport {
+            x0: 1003,
+            y0: 517,
+            width: 301,
+            height: 203,
+        };
+        let tile = sc.render(&pose, &opts, &vp);
+        let fw = frame.canvas.width;
+        let (mut same, mut background) = (0, 0);
+        for y in 0..203 {
+            for x in 0..301 {
+                let i = y * 301 + x;
+                let j = (y + 517) * fw + x + 1003;
+                if frame.canvas.class[j] == class::BACKGROUND && tile.canvas.class[i] == 0 {
+                    background += 1;
+                    same += usize::from(
+                        tile.canvas.rgb[3 * i..3 * i + 3] == frame.canvas.rgb[3 * j..3 * j + 3],
+                    );
+                }
+            }
+        }
+        assert!(background > 30_000, "{background}");
+        assert!(
+            same as f64 / background as f64 > 0.995,
+            "{same} of {background}"
+        );
     }
 
     #[test]
