@@ -150,8 +150,10 @@ struct SurveyCli {
     /// Scenario override `key.path=value` (repeatable), e.g. `--set flight.altitude_m=50`.
     #[arg(long = "set")]
     sets: Vec<String>,
-    /// The ONNX segmenter.
-    #[arg(long, default_value = "models/spacer-seg-int8.onnx")]
+    /// The ONNX segmenter. Default: the fp32 export of the shipped model, which tract 0.23 runs
+    /// about 6× faster than the int8 file (`models/README.md`); pass
+    /// `--model models/spacer-seg-int8.onnx` for the quantized one.
+    #[arg(long, default_value = "models/spacer-seg-fp32.onnx")]
     model: PathBuf,
     /// Kill the ground after this many frames and start it again (restart test).
     #[arg(long, hide = true)]

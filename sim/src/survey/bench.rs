@@ -85,8 +85,8 @@ pub struct BenchArgs {
     /// Extra overrides applied to every case (after the case's own).
     #[arg(long = "set")]
     pub sets: Vec<String>,
-    /// The ONNX segmenter.
-    #[arg(long, default_value = "models/spacer-seg-int8.onnx")]
+    /// The ONNX segmenter (default: the fp32 export, as for `survey`).
+    #[arg(long, default_value = "models/spacer-seg-fp32.onnx")]
     pub model: PathBuf,
     /// Output folder (one sub-folder per case and seed).
     #[arg(long, default_value = "target/bench-accuracy")]
