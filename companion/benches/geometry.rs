@@ -16,11 +16,13 @@ mod geometry_scene;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use sagscope_companion::ba::survey::{PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
+use sagscope_companion::ba::survey::{SurveyCamera, SurveyGlobal, SurveyModel};
 use sagscope_companion::ba::{BundleState, Observation, RobustLoss, SolverOptions, solve};
 use sagscope_companion::bal::{BalOptions, BalProblem, solve_problem};
 use sagscope_companion::geometry::Pose;
-use sagscope_companion::solve::{LossKind, SolveConfig, SurveyInput, SurveySolution, solve_survey};
+use sagscope_companion::solve::{
+    LossKind, SolveConfig, SurveyInput, SurveySolution, adjustment_model, solve_survey,
+};
 use sagscope_companion::triangulate::{TriangulationGates, View, triangulate};
 
 const RUNS: usize = 3;
@@ -195,36 +197,13 @@ fn paper_adjustment(
             });
         }
     }
-    let priors: Vec<PosePrior> = frames
-        .iter()
-        .map(|&f| {
-            let kf = &input.keyframes[f];
-            PosePrior {
-                world_from_camera: kf.world_from_camera,
-                centre_m: kf.centre_m,
-                sigma_attitude_rad: kf.sigma_attitude_rad,
-                sigma_position_m: kf.sigma_position_m,
-            }
-        })
-        .collect();
-    let model = SurveyModel {
-        camera: input.camera,
-        sigma_px: cfg.sigma_centroid_px,
-        priors,
-        sigma_boresight_rad: cfg.sigma_boresight_deg.to_radians(),
-        sigma_calibration_px: cfg.sigma_calibration_px,
-        refine_boresight: cfg.refine_boresight,
-        refine_calibration: cfg.refine_calibration,
-    };
+    let (model, cameras) = adjustment_model(
+        input.camera,
+        cfg,
+        frames.iter().map(|&f| &input.keyframes[f]),
+    );
     let state = BundleState {
-        cameras: model
-            .priors
-            .iter()
-            .map(|p| SurveyCamera {
-                world_from_camera: p.world_from_camera,
-                centre_m: p.centre_m,
-            })
-            .collect(),
+        cameras,
         global: SurveyGlobal::from_camera(&input.camera),
         points,
     };

@@ -407,6 +407,41 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
 /// A triangulated track: span, members (frame, detection), position.
 type TrackFit = (usize, Vec<(usize, usize)>, Vector3<f64>);
 
+/// The survey adjustment's model (pose priors weighted by the reported accuracies, the settings'
+/// noise and refinement switches) for the given keyframes, in order, and its starting cameras (the
+/// priors themselves).
+pub fn adjustment_model<'a>(
+    camera: CameraModel,
+    cfg: &SolveConfig,
+    keyframes: impl Iterator<Item = &'a Keyframe>,
+) -> (SurveyModel, Vec<SurveyCamera>) {
+    let priors: Vec<PosePrior> = keyframes
+        .map(|kf| PosePrior {
+            world_from_camera: kf.world_from_camera,
+            centre_m: kf.centre_m,
+            sigma_attitude_rad: kf.sigma_attitude_rad,
+            sigma_position_m: kf.sigma_position_m,
+        })
+        .collect();
+    let cameras = priors
+        .iter()
+        .map(|p| SurveyCamera {
+            world_from_camera: p.world_from_camera,
+            centre_m: p.centre_m,
+        })
+        .collect();
+    let model = SurveyModel {
+        camera,
+        sigma_px: cfg.sigma_centroid_px,
+        priors,
+        sigma_boresight_rad: cfg.sigma_boresight_deg.to_radians(),
+        sigma_calibration_px: cfg.sigma_calibration_px,
+        refine_boresight: cfg.refine_boresight,
+        refine_calibration: cfg.refine_calibration,
+    };
+    (model, cameras)
+}
+
 /// One association → triangulation → adjustment round on `frames` (poses possibly corrected), starting the
 /// adjustment from the reported poses and `init_boresight`.
 #[allow(clippy::too_many_arguments)]
@@ -524,36 +559,13 @@ fn solve_round(
             obs_member.push((f, d));
         }
     }
-    let priors = used_frames
-        .iter()
-        .map(|&f| {
-            let kf = &input.keyframes[order[f]];
-            PosePrior {
-                world_from_camera: kf.world_from_camera,
-                centre_m: kf.centre_m,
-                sigma_attitude_rad: kf.sigma_attitude_rad,
-                sigma_position_m: kf.sigma_position_m,
-            }
-        })
-        .collect::<Vec<_>>();
-    let model = SurveyModel {
+    let (model, cameras) = adjustment_model(
         camera,
-        sigma_px: cfg.sigma_centroid_px,
-        priors,
-        sigma_boresight_rad: cfg.sigma_boresight_deg.to_radians(),
-        sigma_calibration_px: cfg.sigma_calibration_px,
-        refine_boresight: cfg.refine_boresight,
-        refine_calibration: cfg.refine_calibration,
-    };
+        cfg,
+        used_frames.iter().map(|&f| &input.keyframes[order[f]]),
+    );
     let mut state = BundleState {
-        cameras: model
-            .priors
-            .iter()
-            .map(|p| SurveyCamera {
-                world_from_camera: p.world_from_camera,
-                centre_m: p.centre_m,
-            })
-            .collect(),
+        cameras,
         global: SurveyGlobal {
             boresight: init_boresight,
             ..SurveyGlobal::from_camera(&camera)
