@@ -4,6 +4,7 @@ pub mod config;
 pub mod detector;
 pub mod frame;
 pub mod keyframe;
+pub mod launch;
 pub mod memory;
 pub mod pipeline;
 pub mod segment;

@@ -1,21 +1,15 @@
 //! `sagscope-onboard`: frames + autopilot telemetry → spacer centroids → signed MAVLink packets.
-//! Thin main: arguments, tracing, then `sagscope_firmware::pipeline::run`.
+//! Thin main: arguments, tracing, then `sagscope_firmware::launch::launch`.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use sagscope_firmware::config::OnboardConfig;
-use sagscope_firmware::detector::TractDetector;
-use sagscope_firmware::pipeline::{PipelineIo, run};
+use sagscope_firmware::launch::{self, Launch};
 use sagscope_firmware::source::FrameSource;
 use sagscope_firmware::source::dir::DirSource;
 use sagscope_firmware::source::video::{RawVideoFormat, RawVideoSource};
-use sagscope_firmware::telemetry::SharedTelemetry;
-use sagscope_firmware::telemetry::input::spawn_mavlink_reader;
-use sagscope_firmware::uplink::MavlinkLink;
-use sagscope_protocol::carrier::{CarrierConfig, SigningKey};
+use sagscope_protocol::carrier::SigningKey;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -88,32 +82,16 @@ fn main() -> Result<()> {
         .model
         .clone()
         .unwrap_or_else(|| PathBuf::from(&config.segmenter.model));
-    let detector = TractDetector::load(&model, config.segmenter_config())
-        .with_context(|| format!("loading model {}", model.display()))?;
-    let shutdown = Arc::new(AtomicBool::new(false));
-    let telemetry = SharedTelemetry::new(config.buffer_config());
-    let _reader = spawn_mavlink_reader(
-        &args.telemetry,
-        telemetry.clone(),
-        shutdown.clone(),
-        config.telemetry.system_id,
-        config.telemetry.component_id,
-    )?;
-    let carrier = CarrierConfig::signed(
-        config.telemetry.system_id,
-        config.telemetry.component_id,
+    let launch = Launch {
+        config: &config,
+        telemetry: &args.telemetry,
+        model: &model,
         key,
-        1,
-    );
-    let link = MavlinkLink::open(&args.uplink, carrier)?;
-    let io = PipelineIo {
-        frames,
-        telemetry,
-        detector: Box::new(detector),
+        uplink: &args.uplink,
         spool_dir: args.spool.clone(),
+        link_id: 1,
     };
-    let report = run(&config, io, link, shutdown.clone())?;
-    shutdown.store(true, std::sync::atomic::Ordering::Relaxed);
+    let report = launch::launch(launch, frames, || {})?;
     eprintln!(
         "sagscope-onboard: {} frames, {} keyframes ({} posed), {} detections, {} unacked left in spool",
         report.counters.frames,

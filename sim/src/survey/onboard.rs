@@ -1,6 +1,6 @@
 //! `sagscope-sim onboard …`: the onboard program, reached by re-executing the sim binary so that
 //! `cargo run -p sagscope-sim -- survey` needs no other binary. The arguments are those of contract 6
-//! (`sagscope-onboard`); the work is the firmware library's [`pipeline::run`].
+//! (`sagscope-onboard`); the work is the firmware library's [`launch::launch`], as in `sagscope-onboard`.
 //!
 //! On start-up, once the telemetry reader is listening, the line `READY` is printed on stdout so the survey
 //! runner starts the telemetry only when it can be heard. At the end one line `REPORT {json}` carries the
@@ -8,19 +8,14 @@
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use sagscope_firmware::config::OnboardConfig;
-use sagscope_firmware::detector::TractDetector;
-use sagscope_firmware::pipeline::{self, PipelineIo, RunReport};
+use sagscope_firmware::launch::{self, Launch};
+use sagscope_firmware::pipeline::RunReport;
 use sagscope_firmware::source::FrameSource;
 use sagscope_firmware::source::video::{RawVideoFormat, RawVideoSource};
-use sagscope_firmware::telemetry::SharedTelemetry;
-use sagscope_firmware::telemetry::input::spawn_mavlink_reader;
-use sagscope_firmware::uplink::mavlink_link::MavlinkLink;
-use sagscope_protocol::carrier::{CarrierConfig, SigningKey};
+use sagscope_protocol::carrier::SigningKey;
 
 /// Arguments of the onboard program (contract 6).
 #[derive(clap::Args, Debug, Clone)]
@@ -66,12 +61,6 @@ pub fn run_onboard(args: &OnboardArgs, stdin: Box<dyn Read + Send>) -> Result<Ru
     };
     let key = SigningKey::from_file(&args.key_file)
         .with_context(|| format!("reading the key {}", args.key_file.display()))?;
-    let carrier = CarrierConfig::signed(
-        config.telemetry.system_id,
-        config.telemetry.component_id,
-        key,
-        0,
-    );
     let frames: Box<dyn FrameSource> = match args.source.as_str() {
         "video:-" => {
             let (w, h) = RawVideoFormat::parse_size(&args.size)?;
@@ -80,32 +69,20 @@ pub fn run_onboard(args: &OnboardArgs, stdin: Box<dyn Read + Send>) -> Result<Ru
         }
         other => bail!("frame source {other:?}: this entry point reads video:- only"),
     };
-    let shutdown = Arc::new(AtomicBool::new(false));
-    let telemetry = SharedTelemetry::new(config.buffer_config());
-    let _reader = spawn_mavlink_reader(
-        &args.telemetry,
-        telemetry.clone(),
-        shutdown.clone(),
-        config.telemetry.system_id,
-        config.telemetry.component_id,
-    )?;
-    let detector = TractDetector::load(&args.model, config.segmenter_config())
-        .with_context(|| format!("loading the model {}", args.model.display()))?;
-    let link = MavlinkLink::open(&args.uplink, carrier)?;
-    std::fs::create_dir_all(&args.spool)?;
-    {
-        let mut out = std::io::stdout().lock();
-        writeln!(out, "READY")?;
-        out.flush()?;
-    }
-    let io = PipelineIo {
-        frames,
-        telemetry,
-        detector: Box::new(detector),
+    let l = Launch {
+        config: &config,
+        telemetry: &args.telemetry,
+        model: &args.model,
+        key,
+        uplink: &args.uplink,
         spool_dir: args.spool.clone(),
+        link_id: 0,
     };
-    let report = pipeline::run(&config, io, link, shutdown.clone())?;
-    shutdown.store(true, Ordering::Relaxed);
+    let report = launch::launch(l, frames, || {
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "READY");
+        let _ = out.flush();
+    })?;
     Ok(report)
 }
 
