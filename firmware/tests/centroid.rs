@@ -299,3 +299,28 @@ fn inconsistent_grid_is_an_error_not_a_panic() {
     let mut ex = SpacerExtractor::new(ExtractConfig::default());
     assert!(ex.extract(&seg).is_err());
 }
+
+#[test]
+fn a_near_spacer_whose_conductors_lie_beyond_the_radius_keeps_its_support() {
+    // A spacer bar 160 px long (a near quad-bundle spacer) holding conductors at its two ends:
+    // its centroid is 80 px from either conductor, beyond the 30 px radius, but the disc grows
+    // by half the mask's extent. The same bar with no conductor near its ends is dropped.
+    let bar = |seg: &mut SegmentationOutput| {
+        ellipse(seg, Vector2::new(200.0, 120.0), 6.0, 80.0, 0.0);
+    };
+    let mut seg = empty(200, 120);
+    bar(&mut seg);
+    conductor_row(&mut seg, 20); // y = 41 px, the bar's top end
+    conductor_row(&mut seg, 99); // y = 199 px, its bottom end
+    let mut ex = SpacerExtractor::new(config(CentroidWeighting::Probability));
+    let (dets, stats) = ex.extract(&seg).unwrap();
+    assert_eq!((dets.len(), stats.unsupported), (1, 0), "{stats:?}");
+    assert!(dets[0].has_conductor_support);
+    assert!((dets[0].centroid_px - Vector2::new(200.0, 120.0)).norm() < 1.0);
+
+    let mut lone = empty(200, 160);
+    bar(&mut lone);
+    conductor_row(&mut lone, 130); // y = 261 px: 61 px beyond the bar's end
+    let (dets, stats) = ex.extract(&lone).unwrap();
+    assert_eq!((dets.len(), stats.unsupported), (0, 1), "{stats:?}");
+}

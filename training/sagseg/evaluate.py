@@ -1,9 +1,11 @@
 """Evaluation of an ONNX segmenter on the held-out tiles, with pycocotools.
 
-Post-processing mirrors the onboard pipeline (firmware): argmax classes and P(spacer) at
-stride 2 → 8-connected components of the spacer class → centroid weighted by P(spacer) over
-the component → false-detection filter "at least `filter_min_cells` conductor cells within
-`filter_radius_px` of the centroid" → detections.
+Post-processing mirrors the onboard pipeline (firmware, `ExtractConfig::default()`): argmax
+classes and P(spacer) at stride 2 → 8-connected components of the spacer class (≥ 2 cells =
+8 px) → centroid weighted by P(spacer) over the component → false-detection filter "at least
+`filter_min_cells` conductor cells (8 = 32 px) within `filter_radius_px` (48 px) plus half the
+mask's larger bounding-box side of the centroid" → detections. Not mirrored: the onboard split
+of touching instances (rare on single tiles).
 """
 
 from __future__ import annotations
@@ -72,8 +74,11 @@ def components(mask: np.ndarray):
 
 
 def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, filter_radius_px: float,
-               min_cells: int = 3):
-    """Detections of one tile: list of dicts with centroid (px), score, cells, kept flag."""
+               min_cells: int = 2):
+    """Detections of one tile: list of dicts with centroid (px), score, cells, kept flag. The
+    conductor search disc has radius `filter_radius_px` plus half the mask's larger bounding-box
+    side (a spacer clamps its conductors at its ends, so a near spacer's conductors lie far from
+    its centroid), as onboard (`firmware/src/spacers`)."""
     out = []
     h, w = classes.shape
     cond_r, cond_c = np.nonzero(classes == 1)
@@ -86,13 +91,15 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
         wgt = np.maximum(wgt, 1.0)
         x = float((wgt * (cc * STRIDE + (STRIDE - 1) / 2)).sum() / wgt.sum())
         y = float((wgt * (rr * STRIDE + (STRIDE - 1) / 2)).sum() / wgt.sum())
-        n_cond = int((np.hypot(cond_x - x, cond_y - y) <= filter_radius_px).sum())
+        extent = STRIDE * (1 + max(rr.max() - rr.min(), cc.max() - cc.min()))
+        radius = filter_radius_px + 0.5 * extent
+        n_cond = int((np.hypot(cond_x - x, cond_y - y) <= radius).sum())
         out.append(dict(x=x, y=y, score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc,
                         n_cond=n_cond, kept=n_cond >= filter_min_cells))
     return out
 
 
-def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radius_px: float = 24.0,
+def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radius_px: float = 48.0,
              match_px: float = 8.0, min_visible_px: int = 40, min_visibility: float = 0.9,
              threads: int = 2) -> dict:
     """Metrics of one ONNX model on a test split. A spacer counts for recall and centroid error
@@ -180,6 +187,6 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 3, filter_radi
         centroid_err_median_px=float(np.nanmedian(errs)), centroid_err_p95_px=float(np.nanpercentile(errs, 95)),
         recall=n_hit / max(1, n_vis), visible_spacers=n_vis,
         false_per_tile_filtered=n_fp_kept / n, false_per_tile_raw=n_fp_raw / n, tiles=n,
-        filter=f">= {filter_min_cells} conductor cells within {filter_radius_px} px",
+        filter=f">= {filter_min_cells} conductor cells within {filter_radius_px} px + half the mask extent",
         visible=f"visibility >= {min_visibility} and >= {min_visible_px} px",
     ), classes

@@ -11,7 +11,11 @@
 //! stride `s` (contract 5), so centroids are in input-frame (observed, distorted) pixels.
 //!
 //! False-detection filter (paper §4.1): keep a spacer only if at least `min_conductor_px`
-//! conductor pixels (cells × s²) lie within `radius_px` of its centroid.
+//! conductor pixels (cells × s²) lie within `filter_radius_px` plus half the mask's larger
+//! bounding-box side of its centroid. The paper's fixed radius suits spacers of one size; a
+//! spacer clamps its conductors at its ends, so the conductors of a near (large) spacer lie
+//! further from its centroid than a fixed radius reaches: on the held-out sim tiles the fixed
+//! 48 px disc dropped a third of the correct detections of in-domain spacers, all large ones.
 
 pub mod components;
 pub mod support;
@@ -39,7 +43,8 @@ pub struct ExtractConfig {
     pub weighting: CentroidWeighting,
     /// Drop masks smaller than this many input pixels (cells × stride²).
     pub min_area_px: u32,
-    /// Radius of the conductor-support search around a centroid, input pixels (paper's R).
+    /// Radius of the conductor-support search around a centroid, input pixels (paper's R), to
+    /// which half the mask's larger bounding-box side is added.
     pub filter_radius_px: f64,
     /// Conductor pixels needed within the radius (paper's n), input pixels (cells × stride²).
     pub min_conductor_px: u32,
@@ -191,8 +196,8 @@ impl SpacerExtractor {
                     continue;
                 }
                 let (centroid_px, score) = centroid(seg, &inst, config.weighting);
-                let support_px =
-                    support::conductor_pixels_within(seg, &centroid_px, config.filter_radius_px);
+                let radius_px = config.filter_radius_px + 0.5 * extent_px(seg, &inst);
+                let support_px = support::conductor_pixels_within(seg, &centroid_px, radius_px);
                 let supported = support_px >= config.min_conductor_px;
                 if !supported {
                     stats.unsupported += 1;
@@ -222,6 +227,23 @@ impl SpacerExtractor {
         stats.kept = out.len() as u32;
         Ok((out, stats))
     }
+}
+
+/// The larger side of an instance's bounding box, input pixels (cells × stride).
+fn extent_px(seg: &SegmentationOutput, inst: &Instance) -> f64 {
+    let w = seg.out_width.max(1);
+    let (mut c0, mut c1, mut r0, mut r1) = (u32::MAX, 0u32, u32::MAX, 0u32);
+    for &c in &inst.cells {
+        let (col, row) = (c % w, c / w);
+        c0 = c0.min(col);
+        c1 = c1.max(col);
+        r0 = r0.min(row);
+        r1 = r1.max(row);
+    }
+    if inst.cells.is_empty() {
+        return 0.0;
+    }
+    f64::from(seg.stride) * f64::from(1 + (c1 - c0).max(r1 - r0))
 }
 
 /// Weighted centroid (input pixels) and mean probability of an instance's cells (each cell
