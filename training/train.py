@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """One command: dataset → train → ONNX → static int8 → evaluate → fixtures → model card.
 
-    training/.venv/bin/python training/train.py --total-minutes 72   # full run, whole command ≤ 72 min
+    training/.venv/bin/python training/train.py --total-minutes 84   # full run, whole command ≤ 84 min
     training/.venv/bin/python training/train.py --quick    # smoke run (a few minutes)
 
 Outputs (in --models, default `models/`): spacer-seg-fp32.onnx, spacer-seg-int8.onnx,
@@ -34,11 +34,34 @@ from sagseg.quantize import head_conv, quantize  # noqa: E402
 
 CLASS_WEIGHTS = torch.tensor([1.0, 2.0, 3.0])
 SPACER_CROP_P = 0.7
+PHOTOMETRIC_KEEP = 0.2
 POST_MINUTES = 9.0
 
 
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def photometric(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+    """Per-crop colour and contrast randomisation (labels unchanged), so the net keys on shape rather
+    than on the training land covers' colours (the held-out covers — bright snow, grey gravel — are
+    never seen in training): channel gains, a grey version, contrast about the crop mean, brightness,
+    gamma and polarity inversion (dark wires on a bright ground). A share PHOTOMETRIC_KEEP of the
+    crops is left as rendered."""
+    n = x.shape[0]
+
+    def r(*shape):
+        return torch.rand(*shape, generator=g)
+
+    keep = r(n, 1, 1, 1) < PHOTOMETRIC_KEEP
+    y = x * (0.7 + 0.6 * r(n, 3, 1, 1))
+    y = torch.where(r(n, 1, 1, 1) < 0.25, y.mean(1, keepdim=True).expand_as(y), y)
+    mean = y.mean((1, 2, 3), keepdim=True)
+    contrast = torch.exp((r(n, 1, 1, 1) - 0.6) * 1.6)
+    y = ((y - mean) * contrast + mean + (r(n, 1, 1, 1) - 0.4) * 0.6).clamp(0.0, 1.0)
+    y = y.clamp_min(1e-4) ** torch.exp((r(n, 1, 1, 1) - 0.5) * 0.8)
+    y = torch.where(r(n, 1, 1, 1) < 0.2, 1.0 - y, y)
+    return torch.where(keep, x, y).contiguous()
 
 
 def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator):
@@ -109,7 +132,7 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
         for b in range(steps_per_epoch):
             idx = perm[b * batch : (b + 1) * batch]
             x, y = crops(images, targets, centres_by_tile, idx, crop, g)
-            x, y = augment(x, y, g)
+            x, y = augment(photometric(x, g), y, g)
             x = x.contiguous(memory_format=torch.channels_last)
             loss = loss_fn(model(x), y)
             opt.zero_grad(set_to_none=True)
@@ -212,6 +235,8 @@ def main():
                          "(training record from DATA/training.json)")
     ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-textures", action="store_true",
+                    help="no photo-textured land cover in the training split (training/textures.py)")
     args = ap.parse_args()
     if args.quick:
         args.n_train, args.n_test, args.epochs, args.minutes = 96, 32, 1, 2.0
@@ -227,9 +252,16 @@ def main():
         logf.flush()
 
     t_start = time.time()
+    textures = None
+    if not args.no_textures:
+        from textures import extract
+
+        textures = args.data / "textures"
+        names = [m["name"] for m in extract(textures)]
+        log(f"photo textures: {', '.join(names)} in {textures}")
     if not (args.reuse_data and (args.data / "train.npz").exists()):
         src = build_datasets(args.data, HERE.parent, args.n_train, args.n_test, args.tile,
-                             args.seed_train, args.seed_test)
+                             args.seed_train, args.seed_test, textures)
         (args.data / "source.txt").write_text(src)
     src = (args.data / "source.txt").read_text().strip()
     train_set, test_set = load_npz(args.data / "train.npz"), load_npz(args.data / "test.npz")
@@ -279,7 +311,10 @@ def main():
     metrics = dict(
         source=src, model=info, training=tr, quantization=qinfo, fp32=m32, int8=m8,
         data=dict(n_train=len(train_set["images"]), n_test=len(test_set["images"]), tile=args.tile,
-                  seed_train=args.seed_train, seed_test=args.seed_test),
+                  seed_train=args.seed_train, seed_test=args.seed_test,
+                  textures=("used in the training split (scikit-image samples: "
+                            + ", ".join(sorted(p.stem for p in textures.glob("*.png"))) + ")"
+                            if textures is not None and "textures" in src else "not used")),
         sha256=dict(int8=manifest["int8_sha256"], fp32=manifest["fp32_sha256"]),
         torch=torch.__version__, total_seconds=time.time() - t_start,
     )

@@ -30,9 +30,11 @@ def sim_binary(repo: Path) -> Path:
     return p
 
 
-def sim_dataset_cmd(sim: Path, out: Path, count: int, tile: int, seed: int, split: str) -> list[str]:
-    return [str(sim), "dataset", "--out", str(out), "--count", str(count), "--tile", str(tile),
-            "--seed", str(seed), "--split", split]
+def sim_dataset_cmd(sim: Path, out: Path, count: int, tile: int, seed: int, split: str,
+                    textures: Path | None = None) -> list[str]:
+    cmd = [str(sim), "dataset", "--out", str(out), "--count", str(count), "--tile", str(tile),
+           "--seed", str(seed), "--split", split]
+    return cmd + (["--textures", str(textures)] if textures is not None else [])
 
 
 def _find_coco(d: Path) -> Path:
@@ -106,9 +108,11 @@ def load_sim_dir(d: Path) -> dict:
 
 
 def build_datasets(out: Path, repo: Path, n_train: int, n_test: int, tile: int,
-                   seed_train: int, seed_test: int) -> str:
+                   seed_train: int, seed_test: int, textures: Path | None = None) -> str:
     """Renders both splits with the sim (in parallel) and writes `out/{train,test}.npz`;
-    returns a one-line description of the data."""
+    returns a one-line description of the data. `textures` (a `training/textures.py` directory)
+    adds photo-textured land cover to the training split only: the held-out split keeps its own
+    procedural covers, never seen in training."""
     out.mkdir(parents=True, exist_ok=True)
     sim = sim_binary(repo)
     splits = (("train", n_train, seed_train), ("test", n_test, seed_test))
@@ -118,13 +122,14 @@ def build_datasets(out: Path, repo: Path, n_train: int, n_test: int, tile: int,
         if d.exists():
             shutil.rmtree(d)
         d.mkdir(parents=True)
-        procs.append(subprocess.Popen(sim_dataset_cmd(sim, d, n, tile, seed, split)))
+        tex = textures if split == "train" else None
+        procs.append(subprocess.Popen(sim_dataset_cmd(sim, d, n, tile, seed, split, tex)))
     for p in procs:
         if p.wait() != 0:
             raise RuntimeError(f"sagscope-sim dataset failed: {p.args}")
     for split, _, _ in splits:
         np.savez(out / f"{split}.npz", **load_sim_dir(out / f"sim_{split}"))
-    return "sim"
+    return "sim, photo textures in train" if textures is not None else "sim"
 
 
 def load_npz(path: Path) -> dict:

@@ -56,7 +56,7 @@ Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {bat
 rotations and flips, loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
 class area fractions + 0.5 · soft Dice on the spacer channel; {steps} steps ({epochs:.1f} epochs),
 {train_s:.0f} s on 2 threads shared with four other engineers' builds (torch {torch}). One command:
-`training/.venv/bin/python training/train.py --total-minutes 72` (data, training, export,
+`training/.venv/bin/python training/train.py --total-minutes 84` (data, training, export,
 quantization, evaluation, fixtures, this card).
 
 ## Quantization
