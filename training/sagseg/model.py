@@ -116,8 +116,13 @@ def macs_per_input_pixel(model: nn.Module, size: int = 256) -> float:
         total += out.numel() * k
 
     hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
+    # In eval mode: a forward pass in training mode would move the BatchNorm running statistics
+    # towards those of the zero image (this corrupted resumed / export-only weights before).
+    was_training = model.training
+    model.eval()
     with torch.no_grad():
         model(torch.zeros(1, 3, size, size))
+    model.train(was_training)
     for h in hs:
         h.remove()
     return total / (size * size)

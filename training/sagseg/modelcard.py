@@ -53,10 +53,12 @@ biased towards spacers (≈ 60 % of the tiles hold one). Labels: the sim's class
 
 Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {batch} crops of
 128² at even offsets (70 % of them centred near a spacer when the tile holds one), random 90°
-rotations and flips, loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
+rotations and flips, per-crop photometric randomisation on 80 % of the crops (channel gains, grey,
+contrast, brightness, gamma, polarity inversion: `train.photometric`, so the net keys on shape, not on
+the training covers' colours), loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
 class area fractions + 0.5 · soft Dice on the spacer channel; {steps} steps ({epochs:.1f} epochs),
-{train_s:.0f} s on 2 threads shared with four other engineers' builds (torch {torch}). One command:
-`training/.venv/bin/python training/train.py --total-minutes 84` (data, training, export,
+{train_s:.0f} s on 2 threads of the 2-core machine, shared with other work (torch {torch}). One command:
+`{command}` (data, training, export,
 quantization, evaluation, fixtures, this card).
 
 ## Quantization
@@ -96,6 +98,7 @@ def write_model_card(models_dir: Path, m: dict) -> None:
         epochs=tr["epochs"], steps=tr["steps"], train_s=tr["seconds"], torch=m["torch"], qformat=q["format"],
         qops=q["ops_quantized"], qact=q["activations"], qw=q["weights"], qcal=q["calibration"],
         filt=m["int8"]["filter"], visible=m["int8"].get("visible", "≥ 40 px visible"),
+        command=m.get("command", "training/.venv/bin/python training/train.py --total-minutes 84"),
         textures=m["data"].get("textures") or "not used (not available when the data were made)",
     )
     a, b = m["fp32"], m["int8"]
