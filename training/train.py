@@ -299,9 +299,10 @@ def main():
     export_onnx(model, str(fp32), args.tile)
     calib_idx = np.random.default_rng(1).choice(len(train_set["images"]), min(64, len(train_set["images"])), False)
     calib = [train_set["images"][i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in calib_idx]
-    # Per-channel weights: with one scale per tensor the depthwise and 1×1 layers of a net trained
-    # with photometric augmentation lose 12 AP points (per channel: 1).
-    qinfo = quantize(str(fp32), str(int8), calib, per_channel=True, exclude=head_conv(str(fp32)))
+    # Per-tensor weights on the equalized export (see model.equalize_channels): without the
+    # equalization they cost 12 AP points; per-channel weights cost as little but run slower in tract
+    # and agree less with onnxruntime (98.8 % of the cells).
+    qinfo = quantize(str(fp32), str(int8), calib, exclude=head_conv(str(fp32)))
     log(f"quantized: {qinfo}")
 
     m32, _ = evaluate(str(fp32), test_set)
