@@ -30,7 +30,7 @@ from sagseg.data import build_datasets, load_npz, soft_targets  # noqa: E402
 from sagseg.evaluate import evaluate, run_logits, session  # noqa: E402
 from sagseg.model import SagSeg, count_params, export_onnx, macs_per_input_pixel  # noqa: E402
 from sagseg.modelcard import write_model_card  # noqa: E402
-from sagseg.quantize import head_conv, quantize  # noqa: E402
+from sagseg.quantize import depthwise_convs, head_conv, quantize  # noqa: E402
 
 CLASS_WEIGHTS = torch.tensor([1.0, 2.0, 3.0])
 SPACER_CROP_P = 0.7
@@ -301,8 +301,9 @@ def main():
     calib = [train_set["images"][i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in calib_idx]
     # Per-tensor weights on the equalized export (see model.equalize_channels): without the
     # equalization they cost 12 AP points; per-channel weights cost as little but run slower in tract
-    # and agree less with onnxruntime (98.8 % of the cells).
-    qinfo = quantize(str(fp32), str(int8), calib, exclude=head_conv(str(fp32)))
+    # and agree less with onnxruntime (98.8 % of the cells). Depthwise convs and the head stay float.
+    qinfo = quantize(str(fp32), str(int8), calib,
+                     exclude=head_conv(str(fp32)) + depthwise_convs(str(fp32)))
     log(f"quantized: {qinfo}")
 
     m32, _ = evaluate(str(fp32), test_set)

@@ -55,12 +55,16 @@ def test_int8_graph_is_tract_friendly():
     g = onnx.load(str(MODELS / "spacer-seg-int8.onnx")).graph
     ops = [n.op_type for n in g.node]
     domains = {n.domain for n in g.node}
-    # Only the logits head (the Conv feeding the final DepthToSpace) stays float.
-    assert "QLinearConv" in ops and ops.count("Conv") <= 1
-    if "Conv" in ops:
-        head = next(n for n in g.node if n.op_type == "Conv")
-        last = next(n for n in g.node if g.output[0].name in n.output)
-        assert last.op_type == "DepthToSpace" and last.input[0] == head.output[0]
+    # Float Convs: only the logits head (the Conv feeding the final DepthToSpace) and the depthwise
+    # ones (tract 0.23 has no int8 depthwise kernel; see training/sagseg/quantize.py).
+    assert "QLinearConv" in ops
+    last = next(n for n in g.node if g.output[0].name in n.output)
+    assert last.op_type == "DepthToSpace"
+    for n in g.node:
+        if n.op_type == "Conv":
+            group = next((a.i for a in n.attribute if a.name == "group"), 1)
+            assert group > 1 or last.input[0] == n.output[0], n.name
+    assert sum(1 for n in g.node if n.op_type == "Conv" and last.input[0] == n.output[0]) <= 1
     assert not {"QLinearAdd", "QLinearConcat", "Concat", "Resize"} & set(ops)
     assert domains <= {"", "ai.onnx"}
 

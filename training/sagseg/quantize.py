@@ -52,8 +52,8 @@ def quantize(
     )
     quantize_static(fp32_path, int8_path, TileReader(calib_tiles), **settings)
     return {
-        "format": "QOperator (QLinearConv; Add and DepthToSpace stay float)",
-        "ops_quantized": "Conv, Relu (folded)",
+        "format": "QOperator (QLinearConv; Add, DepthToSpace and the float_nodes stay float)",
+        "ops_quantized": "Conv, Relu (folded), except float_nodes",
         "activations": "uint8 asymmetric, per tensor",
         "weights": f"{weight_type.name} symmetric, {'per channel' if per_channel else 'per tensor'}",
         "calibration": method.name,
@@ -74,3 +74,14 @@ def head_conv(fp32_path: str) -> list[str]:
     while n is not None and n.op_type != "Conv":
         n = producer.get(n.input[0])
     return [n.name] if n is not None else []
+
+
+def depthwise_convs(fp32_path: str) -> list[str]:
+    """The depthwise (group > 1) Conv nodes. Left in float: tract 0.23 has no int8 depthwise kernel
+    (a depthwise QLinearConv becomes one M = 1 int8 matmul per channel), so in float they run
+    ≈ 2.4× faster, and the int8 model scores as well or better (they are 3×3 with 1 input channel
+    each: cheap in float, the most sensitive to per-tensor weight scales)."""
+    import onnx
+
+    return [n.name for n in onnx.load(fp32_path).graph.node
+            if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)]
