@@ -17,6 +17,10 @@
 //! min_score = 0.3
 //! max_iterations = 50
 //! refine_boresight = true
+//! sigma_boresight_deg = 3.0
+//! attitude_bias_knot_s = 0.0   # > 0: a slowly varying attitude bias, knots this far apart
+//! sigma_attitude_bias_deg = 0.05
+//! attitude_bias_tau_s = 120.0
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
@@ -87,7 +91,12 @@ pub struct SolveSettings {
     pub association_gate_m: f64,
     pub min_views: usize,
     pub refine_boresight: bool,
+    pub sigma_boresight_deg: f64,
     pub refine_calibration: bool,
+    pub refine_focal: bool,
+    pub attitude_bias_knot_s: f64,
+    pub sigma_attitude_bias_deg: f64,
+    pub attitude_bias_tau_s: f64,
     pub max_iterations: usize,
     pub adaptive_gates: bool,
 }
@@ -113,7 +122,12 @@ impl Default for SolveSettings {
             association_gate_m: d.association_gate_m,
             min_views: d.min_views,
             refine_boresight: d.refine_boresight,
+            sigma_boresight_deg: d.sigma_boresight_deg,
             refine_calibration: d.refine_calibration,
+            refine_focal: d.refine_focal,
+            attitude_bias_knot_s: d.attitude_bias_knot_s,
+            sigma_attitude_bias_deg: d.sigma_attitude_bias_deg,
+            attitude_bias_tau_s: d.attitude_bias_tau_s,
             max_iterations: d.max_iterations,
             adaptive_gates: d.adaptive_gates,
         }
@@ -140,7 +154,12 @@ impl SolveSettings {
             association_gate_m: self.association_gate_m,
             min_views: self.min_views,
             refine_boresight: self.refine_boresight,
+            sigma_boresight_deg: self.sigma_boresight_deg,
             refine_calibration: self.refine_calibration,
+            refine_focal: self.refine_focal,
+            attitude_bias_knot_s: self.attitude_bias_knot_s,
+            sigma_attitude_bias_deg: self.sigma_attitude_bias_deg,
+            attitude_bias_tau_s: self.attitude_bias_tau_s,
             max_iterations: self.max_iterations,
             adaptive_gates: self.adaptive_gates,
             ..SolveConfig::default()
@@ -201,6 +220,9 @@ impl GroundSettings {
         for (key, value) in [
             ("solve.sigma_centroid_px", v.sigma_centroid_px),
             ("solve.max_reprojection_px", v.max_reprojection_px),
+            ("solve.sigma_boresight_deg", v.sigma_boresight_deg),
+            ("solve.sigma_attitude_bias_deg", v.sigma_attitude_bias_deg),
+            ("solve.attitude_bias_tau_s", v.attitude_bias_tau_s),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(ConfigError::Invalid {
@@ -208,6 +230,15 @@ impl GroundSettings {
                     reason: format!("{value} is not a positive number"),
                 });
             }
+        }
+        if !(v.attitude_bias_knot_s.is_finite() && v.attitude_bias_knot_s >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "solve.attitude_bias_knot_s",
+                reason: format!(
+                    "{} is not a non-negative number of seconds (0 turns the bias off)",
+                    v.attitude_bias_knot_s
+                ),
+            });
         }
         Ok(())
     }

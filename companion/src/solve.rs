@@ -11,7 +11,7 @@ use sagscope_protocol::camera::CameraModel;
 
 use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
 use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
-use crate::ba::survey::{PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
+use crate::ba::survey::{BiasKnots, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
 use crate::ba::{BundleModel, BundleState, Observation, RobustLoss, SolverOptions, solve};
 use crate::geometry::Pose;
 use crate::ledger::LedgerEnu;
@@ -165,6 +165,16 @@ pub struct SolveConfig {
     pub refine_boresight: bool,
     /// Refine focal length and principal point.
     pub refine_calibration: bool,
+    /// Refine the focal length only (the principal point row is one with a camera tilt, so it stays).
+    pub refine_focal: bool,
+    /// Model a slowly varying attitude bias (camera axes) with knots this far apart in time, seconds; 0 turns
+    /// it off. The reported attitude σ is taken as the total of the bias and the per-keyframe noise, so the
+    /// per-keyframe prior keeps only `sqrt(σ² − σ_bias²)` (at least a third of σ).
+    pub attitude_bias_knot_s: f64,
+    /// σ per axis of the slowly varying attitude bias, degrees.
+    pub sigma_attitude_bias_deg: f64,
+    /// Correlation time of the attitude bias (first-order Gauss–Markov), seconds.
+    pub attitude_bias_tau_s: f64,
     /// Largest number of bundle-adjustment iterations.
     pub max_iterations: usize,
 }
@@ -194,6 +204,10 @@ impl Default for SolveConfig {
             min_views: 3,
             refine_boresight: true,
             refine_calibration: false,
+            refine_focal: false,
+            attitude_bias_knot_s: 0.0,
+            sigma_attitude_bias_deg: 0.05,
+            attitude_bias_tau_s: 120.0,
             max_iterations: 50,
         }
     }
@@ -233,7 +247,7 @@ pub struct RefinedPose {
     pub seq: u32,
     /// Camera centre, ENU metres.
     pub centre_m: Vector3<f64>,
-    /// Refined camera attitude (includes the boresight correction).
+    /// Refined camera attitude (includes the boresight correction and, when modelled, the attitude bias).
     pub world_from_camera: UnitQuaternion<f64>,
 }
 
@@ -382,6 +396,7 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         )
     };
     let first = round(&frames, UnitQuaternion::identity())?;
+    log_round("first", &first);
     if !cfg.refine_boresight {
         return Ok(first);
     }
@@ -398,10 +413,30 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             detections: f.detections.clone(),
         })
         .collect();
-    match round(&corrected, b) {
+    let second = round(&corrected, b);
+    if let Ok(s) = &second {
+        log_round("second", s);
+    }
+    match second {
         Ok(second) if second.stats.n_associated >= first.stats.n_associated => Ok(second),
         _ => Ok(first),
     }
+}
+
+/// One round's outcome at debug level: the boresight correction (camera axes, mrad) and the counters.
+fn log_round(name: &str, s: &SurveySolution) {
+    let b_mrad = s.boresight_correction.scaled_axis() * 1e3;
+    tracing::debug!(
+        round = name,
+        boresight_x_mrad = b_mrad.x,
+        boresight_y_mrad = b_mrad.y,
+        boresight_z_mrad = b_mrad.z,
+        spacers = s.spacers.len(),
+        observations = s.stats.n_associated,
+        reprojection_rms_px = s.stats.reprojection_rms_px,
+        variance_factor = s.stats.variance_factor,
+        "survey solve round"
+    );
 }
 
 /// A triangulated track: span, members (frame, detection), position.
@@ -415,12 +450,41 @@ pub fn adjustment_model<'a>(
     cfg: &SolveConfig,
     keyframes: impl Iterator<Item = &'a Keyframe>,
 ) -> (SurveyModel, Vec<SurveyCamera>) {
+    let keyframes: Vec<&Keyframe> = keyframes.collect();
+    let times_s: Vec<f64> = keyframes
+        .iter()
+        .map(|kf| kf.capture_time_us as f64 * 1e-6)
+        .collect();
+    let (t_min, t_max) = times_s
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), t| {
+            (lo.min(*t), hi.max(*t))
+        });
+    let bias = (cfg.attitude_bias_knot_s > 0.0)
+        .then(|| {
+            BiasKnots::covering(
+                t_min,
+                t_max,
+                cfg.attitude_bias_knot_s,
+                cfg.sigma_attitude_bias_deg.to_radians(),
+                cfg.attitude_bias_tau_s,
+            )
+        })
+        .flatten();
+    let sigma_bias_rad = bias.map_or(0.0, |b| b.sigma_rad);
     let priors: Vec<PosePrior> = keyframes
-        .map(|kf| PosePrior {
+        .iter()
+        .zip(&times_s)
+        .map(|(kf, &time_s)| PosePrior {
             world_from_camera: kf.world_from_camera,
             centre_m: kf.centre_m,
-            sigma_attitude_rad: kf.sigma_attitude_rad,
+            sigma_attitude_rad: kf.sigma_attitude_rad.map(|s| {
+                (s * s - sigma_bias_rad * sigma_bias_rad)
+                    .max(s * s / 9.0)
+                    .sqrt()
+            }),
             sigma_position_m: kf.sigma_position_m,
+            time_s,
         })
         .collect();
     let cameras = priors
@@ -438,6 +502,8 @@ pub fn adjustment_model<'a>(
         sigma_calibration_px: cfg.sigma_calibration_px,
         refine_boresight: cfg.refine_boresight,
         refine_calibration: cfg.refine_calibration,
+        refine_focal: cfg.refine_focal,
+        bias,
     };
     (model, cameras)
 }
@@ -626,6 +692,25 @@ fn solve_round(
         ..opts
     };
     let second = solve(&model, &mut state, &kept_obs, &final_opts)?;
+    if let Some(b) = &model.bias {
+        for (k, beta) in state
+            .global
+            .bias_knots_rad
+            .iter()
+            .take(b.n_knots)
+            .enumerate()
+        {
+            let mrad = beta * 1e3;
+            tracing::debug!(
+                knot = k,
+                time_s = b.start_s + k as f64 * b.knot_s,
+                x_mrad = mrad.x,
+                y_mrad = mrad.y,
+                z_mrad = mrad.z,
+                "attitude bias knot"
+            );
+        }
+    }
     let covariances = second.point_covariances.clone().unwrap_or_default();
     // Per-point residuals.
     let mut sq = vec![0.0f64; tracks.len()];
@@ -683,10 +768,11 @@ fn solve_round(
     let poses = used_frames
         .iter()
         .zip(&state.cameras)
-        .map(|(&f, c)| RefinedPose {
+        .enumerate()
+        .map(|(i, (&f, c))| RefinedPose {
             seq: input.keyframes[order[f]].seq,
             centre_m: c.centre_m,
-            world_from_camera: c.world_from_camera * state.global.boresight,
+            world_from_camera: c.world_from_camera * model.camera_boresight(i, &state.global),
         })
         .collect();
     let n_obs = kept_obs.len();

@@ -1,11 +1,13 @@
 //! The whole geometric solve on seeded synthetic surveys with stated noise (centroid σ 0.5 px, RTK σ 2 cm
 //! horizontal / 3 cm vertical, attitude σ 0.03°, a constant camera-frame attitude bias of (0.5°, −0.4°, 0.3°),
-//! 0.3 false detections per frame, two passes flown back and forth), and its bad-input errors.
+//! 0.3 false detections per frame, two passes flown back and forth), the paper's single forward-oblique pass
+//! with an unreported boresight, and its bad-input errors.
 
 mod geometry_scene;
 
 use geometry_scene::{SceneParams, generate};
 use nalgebra::Vector3;
+use sagscope_companion::config::GroundSettings;
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
 use sagscope_companion::solve::{SolveConfig, SolveError, SurveySolution, solve_survey};
@@ -281,4 +283,146 @@ fn bad_input_is_a_clear_error() {
     let mut cam = scene.input.clone();
     cam.camera.f_px = f64::NAN;
     assert_eq!(solve_survey(&cam, &cfg), Err(SolveError::InvalidCamera));
+}
+
+/// The paper's flight: one pass in one direction, 13 m above the attachments and 1.5 m to the side, the camera
+/// pitched 35° below the horizon, keyframes every 5 m; a constant unreported boresight of (0.05°, −0.08°, 0.03°)
+/// about the camera axes and 0.02° white attitude noise (reported σ 0.055°, bias included, as the onboard does).
+fn forward_oblique_pass() -> SceneParams {
+    SceneParams {
+        spans: 3,
+        span_length_m: 380.0,
+        phase_offsets_m: vec![0.0],
+        phase_names: vec!["M".into()],
+        spacers_per_span: 7,
+        sag_m: 10.0,
+        attach_height_m: 30.0,
+        flight_height_m: 43.0,
+        passes_m: vec![1.5],
+        gimbal_pitch_deg: -35.0,
+        keyframe_spacing_m: 5.0,
+        sigma_px: 1.0,
+        sigma_position_m: 0.012,
+        sigma_attitude_rad: 0.02f64.to_radians(),
+        attitude_bias_rad: Vector3::new(
+            0.05f64.to_radians(),
+            -0.08f64.to_radians(),
+            0.03f64.to_radians(),
+        ),
+        attitude_bias_drift_rad_s: Vector3::zeros(),
+        false_per_frame: 0.0,
+        conductor_false_per_frame: 0.0,
+        seed: 17,
+    }
+}
+
+/// Mean vertical error of the recovered spacers against the truth, metres, and how many.
+fn mean_up_error(sol: &SurveySolution, truth: &[(usize, usize, Vector3<f64>)]) -> (f64, usize) {
+    let m = matches(sol, truth);
+    let n = m.len();
+    let sum: f64 = m
+        .iter()
+        .map(|&(i, j, _)| sol.spacers[i].position_m.z - truth[j].2.z)
+        .sum();
+    (sum / n.max(1) as f64, n)
+}
+
+/// Mean vertical error of the recovered spacers of each span, metres.
+fn span_up_errors(
+    sol: &SurveySolution,
+    truth: &[(usize, usize, Vector3<f64>)],
+    spans: usize,
+) -> Vec<f64> {
+    let m = matches(sol, truth);
+    (1..=spans)
+        .map(|span| {
+            let d: Vec<f64> = m
+                .iter()
+                .filter(|&&(_, j, _)| truth[j].0 == span)
+                .map(|&(i, j, _)| sol.spacers[i].position_m.z - truth[j].2.z)
+                .collect();
+            d.iter().sum::<f64>() / d.len().max(1) as f64
+        })
+        .collect()
+}
+
+/// The survey's ground settings (`GROUND_CONFIG_TOML` in `sim/src/survey/runner.rs`): boresight refined under a
+/// 0.03° prior.
+const SURVEY_SOLVE_TOML: &str =
+    "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\n";
+
+/// The forward-oblique scene with the onboard's reported attitude σ (0.055°: noise, bias and gimbal together).
+fn forward_oblique_scene(p: &SceneParams) -> geometry_scene::Scene {
+    let mut scene = generate(p);
+    for k in &mut scene.input.keyframes {
+        k.sigma_attitude_rad = Vector3::repeat(0.055f64.to_radians());
+    }
+    scene
+}
+
+#[test]
+fn one_direction_forward_oblique_pass_needs_a_bounded_boresight() {
+    let survey = GroundSettings::from_toml(SURVEY_SOLVE_TOML)
+        .unwrap()
+        .solve
+        .to_config();
+    assert!(survey.refine_boresight && (survey.sigma_boresight_deg - 0.03).abs() < 1e-12);
+    let fixed = SolveConfig {
+        refine_boresight: false,
+        ..survey.clone()
+    };
+    let p = forward_oblique_pass();
+    let scene = forward_oblique_scene(&p);
+    // Without a boresight correction every spacer comes out displaced by the tilt times its viewing distances
+    // (about 5 cm here; the paper recording measured −9 cm), and every span alike.
+    let sol = solve_survey(&scene.input, &fixed).unwrap();
+    let (du_fixed, n) = mean_up_error(&sol, &scene.truth);
+    assert_eq!(n, scene.truth.len());
+    println!("boresight fixed: mean dU {du_fixed:+.4} m");
+    assert!(du_fixed > 0.04, "mean dU {du_fixed}");
+    for du in span_up_errors(&sol, &scene.truth, p.spans) {
+        assert!(du > 0.03, "span dU {du}");
+    }
+    // The survey settings estimate it from the one pass and the displacement goes.
+    let sol = solve_survey(&scene.input, &survey).unwrap();
+    let (du, n) = mean_up_error(&sol, &scene.truth);
+    assert_eq!(n, scene.truth.len());
+    let per_span = span_up_errors(&sol, &scene.truth, p.spans);
+    println!("survey settings: mean dU {du:+.4} m, per span {per_span:+.3?}");
+    assert!(du.abs() < 0.01 && du.abs() < 0.2 * du_fixed, "mean dU {du}");
+    assert!(per_span.iter().all(|d| d.abs() < 0.02), "{per_span:?}");
+    // The sag-relevant tilt (about the camera x axis) is recovered: reported = truth ∘ bias.
+    let tilt_mrad = sol.boresight_correction.scaled_axis().x * 1e3;
+    let truth_mrad = -p.attitude_bias_rad.x * 1e3;
+    assert!(
+        (tilt_mrad - truth_mrad).abs() < 0.2,
+        "tilt {tilt_mrad} vs {truth_mrad} mrad"
+    );
+
+    // With false detections on the conductor, a loose 3° prior lets the correction wander about the flight
+    // line (a rotation the images of one straight pass cannot see) to several times the true boresight
+    // (1.7 mrad); the survey's 0.03° prior keeps it within that (the unseen part shrinks towards zero).
+    let clutter = SceneParams {
+        false_per_frame: 0.6,
+        conductor_false_per_frame: 0.6,
+        ..forward_oblique_pass()
+    };
+    let scene = forward_oblique_scene(&clutter);
+    let truth_q = nalgebra::UnitQuaternion::from_scaled_axis(clutter.attitude_bias_rad);
+    let loose = solve_survey(&scene.input, &SolveConfig::default()).unwrap();
+    let tight = solve_survey(&scene.input, &survey).unwrap();
+    let off_mrad = |s: &SurveySolution| (truth_q * s.boresight_correction).angle() * 1e3;
+    println!(
+        "clutter: boresight error {:.2} mrad (3° prior), {:.2} mrad (survey)",
+        off_mrad(&loose),
+        off_mrad(&tight)
+    );
+    assert!(off_mrad(&loose) > 3.0, "{}", off_mrad(&loose));
+    assert!(
+        off_mrad(&tight) < 1.5 && off_mrad(&tight) < 0.5 * off_mrad(&loose),
+        "{}",
+        off_mrad(&tight)
+    );
+    let (du, _) = mean_up_error(&tight, &scene.truth);
+    assert!(du.abs() < 0.015, "clutter: mean dU {du}");
 }

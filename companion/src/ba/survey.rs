@@ -1,12 +1,22 @@
 //! sagscope's survey camera for the bundle adjuster: one pose per keyframe (attitude `world_from_camera` and
-//! centre, 6 tangent dimensions) with an RTK/IMU prior, and a shared block of a boresight correction and
-//! (optionally) focal length and principal point, 6 tangent dimensions. Projection and distortion are the shared
-//! [`CameraModel`]'s; this file only adds the analytic Jacobians.
+//! centre, 6 tangent dimensions) with an RTK/IMU prior, and a shared block ([`GLOBAL_DIM`] tangent dimensions)
+//! of a boresight correction, (optionally) focal length and principal point, and (optionally) a slowly varying
+//! attitude bias: [`MAX_BIAS_KNOTS`] rotation knots in time, interpolated linearly, with a first-order
+//! Gauss–Markov prior between consecutive knots. Projection and distortion are the shared [`CameraModel`]'s; this
+//! file only adds the analytic Jacobians.
 //!
-//! Prediction for a point `X` (ENU metres) seen by keyframe `(R, c)` with boresight correction `B`:
-//! `p = Bᵀ Rᵀ (X − c)` (true camera frame), `d = f · p.xy / p.z`, `pixel = pp + d + Δ(d)`.
-//! Perturbations: `R ← R exp(δθ)` (camera axes), `c ← c + δc`, `B ← B exp(δb)`, `f, x0, y0` additive.
-//! Residuals are whitened by the centroid σ; priors by the reported σ.
+//! Prediction for a point `X` (ENU metres) seen at time `t` by keyframe `(R, c)` with boresight correction `B`
+//! and bias `β(t)`: `p = exp(β(t))ᵀ Bᵀ Rᵀ (X − c)` (true camera frame), `d = f · p.xy / p.z`,
+//! `pixel = pp + d + Δ(d)`. Perturbations: `R ← R exp(δθ)` (camera axes), `c ← c + δc`, `B ← B exp(δb)`,
+//! `β_k ← β_k + δβ_k`, `f, x0, y0` additive. The boresight and bias Jacobians treat `exp(β)` as commuting with
+//! small rotations (β is a fraction of a degree), exact at β = 0. Residuals are whitened by the centroid σ;
+//! priors by the reported σ.
+//!
+//! Why the bias: the reported attitude error of a real IMU/gimbal is mostly slow (a bias wandering over
+//! minutes), not independent per frame. With independent per-keyframe priors only, a single pass flown in one
+//! direction with a forward-oblique camera cannot tell a common tilt of its rays from a shift of the
+//! triangulated points (the rays of one spacer are seen from one side only), so the spacers come out displaced
+//! by the tilt times the sum of their viewing distances — about 6 cm per 0.05° at 13 m above the line.
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
@@ -22,10 +32,19 @@ pub struct SurveyCamera {
     pub centre_m: Vector3<f64>,
 }
 
+/// Largest number of attitude-bias knots (the model spreads them wider on a longer survey).
+pub const MAX_BIAS_KNOTS: usize = 16;
+
+/// Index of the first bias knot in the shared block's tangent.
+const FIRST_KNOT_DIM: usize = 6;
+
+/// Tangent dimensions of the shared block: boresight (3), f, x0, y0 (3), then 3 per bias knot.
+pub const GLOBAL_DIM: usize = FIRST_KNOT_DIM + 3 * MAX_BIAS_KNOTS;
+
 /// The block shared by all keyframes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SurveyGlobal {
-    /// `reported camera ← true camera`.
+    /// `reported camera ← true camera` (the constant part).
     pub boresight: UnitQuaternion<f64>,
     /// Focal length, pixels.
     pub f_px: f64,
@@ -33,16 +52,20 @@ pub struct SurveyGlobal {
     pub x0_px: f64,
     /// Principal point row, pixels.
     pub y0_px: f64,
+    /// Slowly varying attitude bias at each knot, rotation vectors in camera axes, radians (zero when the
+    /// model has no bias knots).
+    pub bias_knots_rad: [Vector3<f64>; MAX_BIAS_KNOTS],
 }
 
 impl SurveyGlobal {
-    /// The shared block of a camera model with no boresight correction.
+    /// The shared block of a camera model with no boresight correction and no bias.
     pub fn from_camera(camera: &CameraModel) -> Self {
         Self {
             boresight: UnitQuaternion::identity(),
             f_px: camera.f_px,
             x0_px: camera.x0_px,
             y0_px: camera.y0_px,
+            bias_knots_rad: [Vector3::zeros(); MAX_BIAS_KNOTS],
         }
     }
 
@@ -68,6 +91,58 @@ pub struct PosePrior {
     pub sigma_attitude_rad: Vector3<f64>,
     /// σ of the centre per ENU axis, metres.
     pub sigma_position_m: Vector3<f64>,
+    /// Capture time, seconds from any fixed epoch (places the keyframe between two bias knots).
+    pub time_s: f64,
+}
+
+/// The slowly varying attitude bias: knots every `knot_s` seconds from `start_s`, a first-order Gauss–Markov
+/// prior (σ per axis, correlation time) between consecutive knots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BiasKnots {
+    /// Time of the first knot, seconds (same epoch as [`PosePrior::time_s`]).
+    pub start_s: f64,
+    /// Spacing of the knots, seconds (> 0).
+    pub knot_s: f64,
+    /// Knots in use, 2..=[`MAX_BIAS_KNOTS`].
+    pub n_knots: usize,
+    /// σ of the bias per axis, radians (> 0).
+    pub sigma_rad: f64,
+    /// Correlation time of the bias, seconds (> 0).
+    pub tau_s: f64,
+}
+
+impl BiasKnots {
+    /// Knots covering `[start_s, end_s]` at `knot_s` or wider (at most [`MAX_BIAS_KNOTS`]); `None` when a value
+    /// is not finite and positive.
+    pub fn covering(
+        start_s: f64,
+        end_s: f64,
+        knot_s: f64,
+        sigma_rad: f64,
+        tau_s: f64,
+    ) -> Option<Self> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !(start_s.is_finite() && end_s.is_finite() && ok(knot_s) && ok(sigma_rad) && ok(tau_s)) {
+            return None;
+        }
+        let span_s = (end_s - start_s).max(0.0);
+        let knot_s = knot_s.max(span_s / (MAX_BIAS_KNOTS - 1) as f64);
+        let n_knots = ((span_s / knot_s).ceil() as usize + 1).clamp(2, MAX_BIAS_KNOTS);
+        Some(Self {
+            start_s,
+            knot_s,
+            n_knots,
+            sigma_rad,
+            tau_s,
+        })
+    }
+
+    /// The two knots around `time_s` and the weight of the second (times outside clamp to the ends).
+    pub fn weights(&self, time_s: f64) -> (usize, f64) {
+        let f = ((time_s - self.start_s) / self.knot_s).clamp(0.0, (self.n_knots - 1) as f64);
+        let k = (f.floor() as usize).min(self.n_knots - 2);
+        (k, f - k as f64)
+    }
 }
 
 /// The survey model.
@@ -87,6 +162,10 @@ pub struct SurveyModel {
     pub refine_boresight: bool,
     /// Refine focal length and principal point.
     pub refine_calibration: bool,
+    /// Refine the focal length alone (the principal point stays; its row is one with a camera tilt).
+    pub refine_focal: bool,
+    /// The slowly varying attitude bias, when modelled.
+    pub bias: Option<BiasKnots>,
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -98,12 +177,37 @@ fn exp(v: Vector3<f64>) -> UnitQuaternion<f64> {
 }
 
 impl SurveyModel {
+    /// Knot index and weight of camera `index`'s bias (`None` without a bias model).
+    fn bias_weights(&self, index: usize) -> Option<(usize, f64)> {
+        let b = self.bias.as_ref()?;
+        let t = self.priors.get(index)?.time_s;
+        Some(b.weights(t))
+    }
+
+    /// The boresight of camera `index` with the bias at its time: `B exp(β(t))`.
+    pub fn camera_boresight(&self, index: usize, g: &SurveyGlobal) -> UnitQuaternion<f64> {
+        match self.bias_weights(index) {
+            Some((k, u)) => {
+                let beta = g.bias_knots_rad[k] * (1.0 - u) + g.bias_knots_rad[k + 1] * u;
+                g.boresight * exp(beta)
+            }
+            None => g.boresight,
+        }
+    }
+
     /// Camera-frame point (true camera axes), the prediction, and intermediate values for the Jacobian.
-    fn predict(&self, cam: &SurveyCamera, g: &SurveyGlobal, x: &Vector3<f64>) -> Option<Predicted> {
+    fn predict(
+        &self,
+        index: usize,
+        cam: &SurveyCamera,
+        g: &SurveyGlobal,
+        x: &Vector3<f64>,
+    ) -> Option<Predicted> {
         let q = cam
             .world_from_camera
             .inverse_transform_vector(&(x - cam.centre_m));
-        let p = g.boresight.inverse_transform_vector(&q);
+        let boresight = self.camera_boresight(index, g);
+        let p = boresight.inverse_transform_vector(&q);
         if p.z.is_nan() || p.z <= self.min_depth() || !p.iter().all(|v| v.is_finite()) {
             return None;
         }
@@ -111,10 +215,14 @@ impl SurveyModel {
         let d = g.f_px * n;
         let base = g.camera(&self.camera);
         let pixel = Vector2::new(g.x0_px, g.y0_px) + d + base.delta(d);
-        pixel
-            .iter()
-            .all(|v| v.is_finite())
-            .then_some(Predicted { q, p, n, d, pixel })
+        pixel.iter().all(|v| v.is_finite()).then_some(Predicted {
+            q,
+            p,
+            n,
+            d,
+            pixel,
+            boresight,
+        })
     }
 
     fn min_depth(&self) -> f64 {
@@ -128,9 +236,10 @@ struct Predicted {
     n: Vector2<f64>,
     d: Vector2<f64>,
     pixel: Vector2<f64>,
+    boresight: UnitQuaternion<f64>,
 }
 
-impl BundleModel<6, 6> for SurveyModel {
+impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
     type Camera = SurveyCamera;
     type Global = SurveyGlobal;
 
@@ -141,7 +250,7 @@ impl BundleModel<6, 6> for SurveyModel {
         g: &SurveyGlobal,
         x: &Vector3<f64>,
     ) -> Option<Vector2<f64>> {
-        let pr = self.predict(cam, g, x)?;
+        let pr = self.predict(obs.camera, cam, g, x)?;
         Some((pr.pixel - obs.observed) / self.sigma_px)
     }
 
@@ -151,8 +260,8 @@ impl BundleModel<6, 6> for SurveyModel {
         cam: &SurveyCamera,
         g: &SurveyGlobal,
         x: &Vector3<f64>,
-    ) -> Option<Linearization<6, 6>> {
-        let pr = self.predict(cam, g, x)?;
+    ) -> Option<Linearization<6, GLOBAL_DIM>> {
+        let pr = self.predict(obs.camera, cam, g, x)?;
         let w = 1.0 / self.sigma_px;
         let base = g.camera(&self.camera);
         let jd: Matrix2<f64> = base.distort_jacobian(pr.d);
@@ -161,7 +270,7 @@ impl BundleModel<6, 6> for SurveyModel {
         let dd_dp =
             SMatrix::<f64, 2, 3>::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz) * g.f_px;
         let dpix_dp = jd * dd_dp * w;
-        let bt = g.boresight.inverse().to_rotation_matrix().into_inner();
+        let bt = pr.boresight.inverse().to_rotation_matrix().into_inner();
         let rt = cam
             .world_from_camera
             .inverse()
@@ -176,13 +285,20 @@ impl BundleModel<6, 6> for SurveyModel {
             .fixed_view_mut::<2, 3>(0, 3)
             .copy_from(&(-dpix_dq * rt));
         let d_point = dpix_dq * rt;
-        let mut d_global = SMatrix::<f64, 2, 6>::zeros();
-        d_global
-            .fixed_view_mut::<2, 3>(0, 0)
-            .copy_from(&(dpix_dp * skew(&p)));
+        let mut d_global = SMatrix::<f64, 2, GLOBAL_DIM>::zeros();
+        let d_rot = dpix_dp * skew(&p);
+        d_global.fixed_view_mut::<2, 3>(0, 0).copy_from(&d_rot);
         d_global.set_column(3, &(jd * pr.n * w));
         d_global[(0, 4)] = w;
         d_global[(1, 5)] = w;
+        if let Some((k, u)) = self.bias_weights(obs.camera) {
+            d_global
+                .fixed_view_mut::<2, 3>(0, FIRST_KNOT_DIM + 3 * k)
+                .copy_from(&(d_rot * (1.0 - u)));
+            d_global
+                .fixed_view_mut::<2, 3>(0, FIRST_KNOT_DIM + 3 * (k + 1))
+                .copy_from(&(d_rot * u));
+        }
         Some(Linearization {
             residual: (pr.pixel - obs.observed) * w,
             d_camera,
@@ -198,12 +314,17 @@ impl BundleModel<6, 6> for SurveyModel {
         }
     }
 
-    fn global_plus(&self, g: &SurveyGlobal, delta: &SVector<f64, 6>) -> SurveyGlobal {
+    fn global_plus(&self, g: &SurveyGlobal, delta: &SVector<f64, GLOBAL_DIM>) -> SurveyGlobal {
+        let mut bias_knots_rad = g.bias_knots_rad;
+        for (k, b) in bias_knots_rad.iter_mut().enumerate() {
+            *b += delta.fixed_rows::<3>(FIRST_KNOT_DIM + 3 * k);
+        }
         SurveyGlobal {
             boresight: g.boresight * exp(delta.fixed_rows::<3>(0).into_owned()),
             f_px: g.f_px + delta[3],
             x0_px: g.x0_px + delta[4],
             y0_px: g.y0_px + delta[5],
+            bias_knots_rad,
         }
     }
 
@@ -227,11 +348,11 @@ impl BundleModel<6, 6> for SurveyModel {
         Some(Prior { residual, jacobian })
     }
 
-    fn global_prior(&self, g: &SurveyGlobal) -> Option<Prior<6>> {
+    fn global_prior(&self, g: &SurveyGlobal) -> Option<Prior<GLOBAL_DIM>> {
         let phi = g.boresight.scaled_axis();
         let jr_inv = Matrix3::identity() + 0.5 * skew(&phi);
-        let mut residual = SVector::<f64, 6>::zeros();
-        let mut jacobian = SMatrix::<f64, 6, 6>::zeros();
+        let mut residual = SVector::<f64, GLOBAL_DIM>::zeros();
+        let mut jacobian = SMatrix::<f64, GLOBAL_DIM, GLOBAL_DIM>::zeros();
         for a in 0..3 {
             residual[a] = phi[a] / self.sigma_boresight_rad;
             for b in 0..3 {
@@ -245,13 +366,38 @@ impl BundleModel<6, 6> for SurveyModel {
         jacobian[(3, 3)] = 1.0 / s;
         jacobian[(4, 4)] = 1.0 / s;
         jacobian[(5, 5)] = 1.0 / s;
+        // Gauss–Markov bias: β₀ ~ N(0, σ²), β_k − φ β_{k−1} ~ N(0, σ²(1 − φ²)), φ = exp(−Δt/τ).
+        if let Some(b) = &self.bias {
+            let phi = (-b.knot_s / b.tau_s).exp();
+            let s_step = b.sigma_rad * (1.0 - phi * phi).sqrt().max(1e-6);
+            for k in 0..b.n_knots {
+                for a in 0..3 {
+                    let row = FIRST_KNOT_DIM + 3 * k + a;
+                    if k == 0 {
+                        residual[row] = g.bias_knots_rad[0][a] / b.sigma_rad;
+                        jacobian[(row, row)] = 1.0 / b.sigma_rad;
+                    } else {
+                        residual[row] =
+                            (g.bias_knots_rad[k][a] - phi * g.bias_knots_rad[k - 1][a]) / s_step;
+                        jacobian[(row, row)] = 1.0 / s_step;
+                        jacobian[(row, row - 3)] = -phi / s_step;
+                    }
+                }
+            }
+        }
         Some(Prior { residual, jacobian })
     }
 
-    fn global_free(&self) -> [bool; 6] {
+    fn global_free(&self) -> [bool; GLOBAL_DIM] {
         let b = self.refine_boresight;
         let c = self.refine_calibration;
-        [b, b, b, c, c, c]
+        let knots = self.bias.map_or(0, |b| b.n_knots);
+        let mut free = [false; GLOBAL_DIM];
+        free[..3].fill(b);
+        free[3..6].fill(c);
+        free[3] |= self.refine_focal;
+        free[FIRST_KNOT_DIM..FIRST_KNOT_DIM + 3 * knots].fill(true);
+        free
     }
 }
 
@@ -284,11 +430,15 @@ mod tests {
                 centre_m: cam.centre_m + Vector3::new(0.1, 0.0, -0.2),
                 sigma_attitude_rad: Vector3::new(0.01, 0.01, 0.02),
                 sigma_position_m: Vector3::new(0.05, 0.05, 0.1),
+                time_s: 75.0,
             }],
             sigma_boresight_rad: 0.03,
             sigma_calibration_px: 10.0,
             refine_boresight: true,
             refine_calibration: true,
+            refine_focal: false,
+            // Knots at 0, 60, 120 s: the keyframe at 75 s lies between the second and the third.
+            bias: BiasKnots::covering(0.0, 120.0, 60.0, 0.002, 120.0),
         };
         let obs = Observation {
             camera: 0,
@@ -296,6 +446,32 @@ mod tests {
             observed: Vector2::new(2500.0, 700.0),
         };
         (model, cam, g, x, obs)
+    }
+
+    /// Global-block Jacobian against central differences, to `tol` relative.
+    fn check_global(
+        m: &SurveyModel,
+        g: &SurveyGlobal,
+        cam: &SurveyCamera,
+        x: &Vector3<f64>,
+        tol: f64,
+    ) {
+        let obs = setup().4;
+        let l = m.linearize(&obs, cam, g, x).unwrap();
+        let h = 1e-7;
+        for a in 0..GLOBAL_DIM {
+            let mut d = SVector::<f64, GLOBAL_DIM>::zeros();
+            d[a] = h;
+            let gp = m.residual(&obs, cam, &m.global_plus(g, &d), x).unwrap();
+            d[a] = -h;
+            let gm = m.residual(&obs, cam, &m.global_plus(g, &d), x).unwrap();
+            let fd = (gp - gm) / (2.0 * h);
+            assert!(
+                (fd - l.d_global.column(a)).norm() < tol * (1.0 + fd.norm()),
+                "global {a}: {fd} vs {}",
+                l.d_global.column(a)
+            );
+        }
     }
 
     #[test]
@@ -307,21 +483,28 @@ mod tests {
             let mut d = SVector::<f64, 6>::zeros();
             d[a] = h;
             let rp = m.residual(&obs, &m.camera_plus(&cam, &d), &g, &x).unwrap();
-            let gp = m.residual(&obs, &cam, &m.global_plus(&g, &d), &x).unwrap();
             d[a] = -h;
             let rm = m.residual(&obs, &m.camera_plus(&cam, &d), &g, &x).unwrap();
-            let gm = m.residual(&obs, &cam, &m.global_plus(&g, &d), &x).unwrap();
             let fd = (rp - rm) / (2.0 * h);
             assert!(
                 (fd - l.d_camera.column(a)).norm() < 1e-4 * (1.0 + fd.norm()),
                 "camera {a}"
             );
-            let fd = (gp - gm) / (2.0 * h);
-            assert!(
-                (fd - l.d_global.column(a)).norm() < 1e-4 * (1.0 + fd.norm()),
-                "global {a}"
-            );
         }
+        // Boresight, calibration and the two bias knots around the keyframe's time (exact at β = 0); the
+        // other knots do not touch this keyframe.
+        check_global(&m, &g, &cam, &x, 1e-4);
+        for k in [0, 3, 4, MAX_BIAS_KNOTS - 1] {
+            let col = FIRST_KNOT_DIM + 3 * k;
+            assert_eq!(l.d_global.fixed_columns::<3>(col).norm(), 0.0, "knot {k}");
+        }
+        assert!(l.d_global.fixed_columns::<3>(FIRST_KNOT_DIM + 3).norm() > 0.0);
+        assert!(l.d_global.fixed_columns::<3>(FIRST_KNOT_DIM + 6).norm() > 0.0);
+        // With a bias of a few mrad the commuting approximation stays a small first-order error.
+        let mut biased = g;
+        biased.bias_knots_rad[1] = Vector3::new(0.003, -0.002, 0.001);
+        biased.bias_knots_rad[2] = Vector3::new(-0.001, 0.002, 0.002);
+        check_global(&m, &biased, &cam, &x, 1e-2);
         for a in 0..3 {
             let mut e = Vector3::zeros();
             e[a] = h;
@@ -357,6 +540,47 @@ mod tests {
             assert!(
                 (fd - p.jacobian.column(a)).norm() < 2e-2 * (1.0 + fd.norm()),
                 "prior {a}"
+            );
+        }
+    }
+
+    #[test]
+    fn bias_prior_is_gauss_markov_and_its_jacobian_matches() {
+        let (m, _, mut g, _, _) = setup();
+        let b = m.bias.unwrap();
+        assert_eq!((b.n_knots, b.knot_s), (3, 60.0));
+        assert_eq!(b.weights(75.0), (1, 0.25));
+        assert_eq!(b.weights(-5.0), (0, 0.0));
+        assert_eq!(b.weights(500.0), (1, 1.0));
+        // A long survey spreads its knots.
+        let long = BiasKnots::covering(0.0, 3000.0, 60.0, 0.002, 120.0).unwrap();
+        assert_eq!(long.n_knots, MAX_BIAS_KNOTS);
+        assert!((long.knot_s - 200.0).abs() < 1e-9);
+        assert!(BiasKnots::covering(0.0, 100.0, 0.0, 0.002, 120.0).is_none());
+        assert!(BiasKnots::covering(0.0, f64::NAN, 60.0, 0.002, 120.0).is_none());
+        g.bias_knots_rad[0] = Vector3::new(0.001, 0.0, -0.002);
+        g.bias_knots_rad[1] = Vector3::new(0.0015, 0.001, -0.001);
+        let p = m.global_prior(&g).unwrap();
+        let phi = (-60.0f64 / 120.0).exp();
+        let step = 0.002 * (1.0 - phi * phi).sqrt();
+        let k0 = FIRST_KNOT_DIM;
+        assert!((p.residual[k0] - 0.5).abs() < 1e-12);
+        assert!((p.residual[k0 + 3] - (0.0015 - phi * 0.001) / step).abs() < 1e-9);
+        // Unused knots carry no prior and are not free.
+        assert_eq!(p.residual.rows(k0 + 9, GLOBAL_DIM - k0 - 9).norm(), 0.0);
+        let free = m.global_free();
+        assert!(free[k0..k0 + 9].iter().all(|f| *f) && !free[k0 + 9..].iter().any(|f| *f));
+        let h = 1e-7;
+        for a in k0..k0 + 9 {
+            let mut d = SVector::<f64, GLOBAL_DIM>::zeros();
+            d[a] = h;
+            let rp = m.global_prior(&m.global_plus(&g, &d)).unwrap().residual;
+            d[a] = -h;
+            let rm = m.global_prior(&m.global_plus(&g, &d)).unwrap().residual;
+            let fd = (rp - rm) / (2.0 * h);
+            assert!(
+                (fd - p.jacobian.column(a)).norm() < 1e-6 * (1.0 + fd.norm()),
+                "bias {a}"
             );
         }
     }

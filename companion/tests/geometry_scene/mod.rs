@@ -1,6 +1,7 @@
 //! Seeded synthetic survey scenes for the geometry tests and the bench: straight spans with parabolic
-//! conductors, spacers at even spacing per phase, nadir camera passes flown back and forth above the line,
-//! Gaussian centroid / RTK / attitude noise, a constant camera-frame attitude bias, and false detections.
+//! conductors, spacers at even spacing per phase, camera passes flown back and forth above the line (nadir, or
+//! tilted forward like the paper's gimbal at −35°), Gaussian centroid / RTK / attitude noise, a constant
+//! camera-frame attitude bias, and false detections.
 
 #![allow(dead_code)]
 
@@ -47,12 +48,17 @@ pub struct SceneParams {
     pub flight_height_m: f64,
     /// Lateral offsets (positive right of the line) of the passes; passes alternate direction.
     pub passes_m: Vec<f64>,
+    /// Camera pitch below the horizon along the direction of travel, degrees (−90 = nadir, −35 = the
+    /// paper's forward-oblique gimbal).
+    pub gimbal_pitch_deg: f64,
     pub keyframe_spacing_m: f64,
     pub sigma_px: f64,
     pub sigma_position_m: f64,
     pub sigma_attitude_rad: f64,
     /// Constant bias of every reported attitude, rotation vector in the camera frame, radians.
     pub attitude_bias_rad: Vector3<f64>,
+    /// Drift of that bias, rotation vector in the camera frame, radians per second of survey time (0: constant).
+    pub attitude_bias_drift_rad_s: Vector3<f64>,
     pub false_per_frame: f64,
     /// False detections per frame lying on a conductor (random points of a phase's curve, projected): the
     /// segmenter's typical false positive, which epipolar gating along the line cannot reject.
@@ -73,6 +79,7 @@ impl SceneParams {
             attach_height_m: 30.0,
             flight_height_m: 45.0,
             passes_m: vec![2.0, -2.0],
+            gimbal_pitch_deg: -90.0,
             keyframe_spacing_m: 2.5,
             sigma_px: 0.5,
             sigma_position_m: 0.02,
@@ -82,6 +89,7 @@ impl SceneParams {
                 -0.4f64.to_radians(),
                 0.3f64.to_radians(),
             ),
+            attitude_bias_drift_rad_s: Vector3::zeros(),
             false_per_frame: 0.3,
             conductor_false_per_frame: 0.0,
             seed: 7,
@@ -108,14 +116,15 @@ pub struct Scene {
     pub true_attitudes: Vec<UnitQuaternion<f64>>,
 }
 
-fn nadir(heading_east: bool) -> UnitQuaternion<f64> {
-    // Optical axes: z down; x to the right of travel; y backwards (image down = behind).
-    let (x, y) = if heading_east {
-        (Vector3::new(0.0, -1.0, 0.0), Vector3::new(-1.0, 0.0, 0.0))
-    } else {
-        (Vector3::new(0.0, 1.0, 0.0), Vector3::new(1.0, 0.0, 0.0))
-    };
-    let z = Vector3::new(0.0, 0.0, -1.0);
+/// Camera attitude flying east or west with the optical axis `pitch_deg` below the horizon.
+fn camera_attitude(heading_east: bool, pitch_deg: f64) -> UnitQuaternion<f64> {
+    // Optical axes: z forward along the pitched axis; x to the right of travel; y = z × x (image down points
+    // behind and below).
+    let dir = if heading_east { 1.0 } else { -1.0 };
+    let (s, c) = pitch_deg.to_radians().sin_cos();
+    let z = Vector3::new(dir * c, 0.0, s);
+    let x = Vector3::new(0.0, -dir, 0.0);
+    let y = z.cross(&x);
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
         &[x, y, z],
     )))
@@ -150,7 +159,6 @@ pub fn generate(p: &SceneParams) -> Scene {
         }
     }
     let total_m = p.spans as f64 * p.span_length_m;
-    let bias = UnitQuaternion::from_scaled_axis(p.attitude_bias_rad);
     let mut keyframes = Vec::new();
     let mut true_attitudes = Vec::new();
     let mut t_us = 0u64;
@@ -163,7 +171,10 @@ pub fn generate(p: &SceneParams) -> Scene {
             let centre = Vector3::new(e, -lateral, p.flight_height_m);
             let small =
                 Vector3::new(rng.normal(), rng.normal(), rng.normal()) * p.sigma_attitude_rad;
-            let truth_q = nadir(east) * UnitQuaternion::from_scaled_axis(small * 0.0);
+            let truth_q = camera_attitude(east, p.gimbal_pitch_deg);
+            let bias = UnitQuaternion::from_scaled_axis(
+                p.attitude_bias_rad + p.attitude_bias_drift_rad_s * (t_us as f64 * 1e-6),
+            );
             let reported_q = truth_q * bias * UnitQuaternion::from_scaled_axis(small);
             let reported_c = centre
                 + Vector3::new(rng.normal(), rng.normal(), rng.normal() * 1.5) * p.sigma_position_m;

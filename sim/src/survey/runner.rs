@@ -154,12 +154,17 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     ))
 }
 
-/// The ground settings of a survey. The boresight correction is not refined: the onboard already applies
-/// the configured boresight, the simulated residual is below 0.1°, and with the segmenter's false
-/// detections the refinement was measured to pull the solution (smoke survey replayed offline: span errors
-/// +6 % / +25 % with it, +1.5 % / −2.7 % without). The association's gates follow the reported attitude
-/// accuracy (the onboard is configured with the simulated IMU's).
-pub const GROUND_CONFIG_TOML: &str = "[solve]\nrefine_boresight = false\nadaptive_gates = true\n";
+/// The ground settings of a survey. The boresight correction is refined under a 0.03° prior: a single pass
+/// flown in one direction with the gimbal forward-oblique turns an unreported camera tilt into spacers
+/// displaced by the tilt times their viewing distances (the paper scenario's 0.05° gave −9 cm and every
+/// span's sag too large), and the images of one straight pass only weakly see the tilt and not at all a
+/// rotation about the flight line, which under the solver's default 3° prior wandered by ~1° with the
+/// segmenter's false detections (smoke survey replayed: +6 % / +25 %). Replayed recordings (seed 1): paper
+/// half resolution mean |error| 0.094 → 0.066 m, 4K 0.158 → 0.128 m, inclined 0.037 → 0.035 m, harsh
+/// 0.269 → 0.266 m (the inclined span worst case rises 0.90 → 1.46 %). The association's gates follow the
+/// reported attitude accuracy (the onboard is configured with the simulated IMU's).
+pub const GROUND_CONFIG_TOML: &str =
+    "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\n";
 
 struct Ground {
     child: Child,
