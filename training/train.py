@@ -35,6 +35,8 @@ from sagseg.quantize import depthwise_convs, head_conv, quantize  # noqa: E402
 CLASS_WEIGHTS = torch.tensor([1.0, 2.0, 3.0])
 SPACER_CROP_P = 0.7
 PHOTOMETRIC_KEEP = 0.2
+# int8 calibration tiles (MinMax): 256 lose 0.6 AP points against fp32, 64 lost 1.0.
+CALIB_TILES = 256
 POST_MINUTES = 9.0
 
 
@@ -222,7 +224,8 @@ def main():
     ap.add_argument("--tile", type=int, default=256)
     ap.add_argument("--seed-train", type=int, default=20230510)
     ap.add_argument("--seed-test", type=int, default=77000001)
-    ap.add_argument("--epochs", type=int, default=1000, help="epoch cap (the time budget ends a full run first)")
+    ap.add_argument("--epochs", type=int, default=30,
+                    help="epochs (the LR schedule runs over them, or over the time budget if that ends first)")
     ap.add_argument("--minutes", type=float, default=38.0, help="training time budget")
     ap.add_argument("--total-minutes", type=float,
                     help="budget of the whole command: training gets what is left after the data, "
@@ -282,6 +285,7 @@ def main():
     else:
         tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
                    args.lr)
+        tr["command"] = "training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:])
         if args.resume and (args.data / "training.json").exists():
             prev = json.loads((args.data / "training.json").read_text())
             tr = dict(steps=prev["steps"] + tr["steps"], seconds=prev["seconds"] + tr["seconds"],
@@ -297,13 +301,14 @@ def main():
     fp32 = out / "spacer-seg-fp32.onnx"
     int8 = out / "spacer-seg-int8.onnx"
     export_onnx(model, str(fp32), args.tile)
-    calib_idx = np.random.default_rng(1).choice(len(train_set["images"]), min(64, len(train_set["images"])), False)
+    calib_idx = np.random.default_rng(1).choice(len(train_set["images"]), min(CALIB_TILES, len(train_set["images"])), False)
     calib = [train_set["images"][i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in calib_idx]
     # Per-tensor weights on the equalized export (see model.equalize_channels): without the
     # equalization they cost 12 AP points; per-channel weights cost as little but run slower in tract
     # and agree less with onnxruntime (98.8 % of the cells). Depthwise convs and the head stay float.
     qinfo = quantize(str(fp32), str(int8), calib,
                      exclude=head_conv(str(fp32)) + depthwise_convs(str(fp32)))
+    qinfo["calibration_tiles"] = len(calib)
     log(f"quantized: {qinfo}")
 
     m32, _ = evaluate(str(fp32), test_set)
@@ -321,7 +326,7 @@ def main():
                             if textures is not None and "textures" in src else "not used")),
         sha256=dict(int8=manifest["int8_sha256"], fp32=manifest["fp32_sha256"]),
         torch=torch.__version__, total_seconds=time.time() - t_start,
-        command="training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:]),
+        command=tr.get("command", "training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:])),
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     write_model_card(out, metrics)

@@ -63,8 +63,10 @@ quantization, evaluation, fixtures, this card).
 
 ## Quantization
 onnxruntime `quantize_static`, {qformat}; ops quantized: {qops}; activations {qact}; weights
-{qw}; calibration {qcal} on 64 training tiles. The Add (residual) and DepthToSpace ops stay float between
-DequantizeLinear / QuantizeLinear.
+{qw}; calibration {qcal} on {qtiles} training tiles; float nodes: {qfloat}. The Add (residual) and
+DepthToSpace ops stay float between DequantizeLinear / QuantizeLinear. Before quantization the BN-folded
+export is cross-layer equalized (`model.equalize_channels`: depthwise output channel c ÷ s_c, the next 1×1's
+input channel c × s_c, same function): without it per-tensor weights cost 12 AP points.
 
 ## Metrics (held-out synthetic test set, pycocotools)
 Post-processing as onboard: 8-connected components of the spacer class at stride 2, centroid
@@ -96,7 +98,8 @@ def write_model_card(models_dir: Path, m: dict) -> None:
         n_train=m["data"]["n_train"], n_test=m["data"]["n_test"], tile=m["data"]["tile"],
         seed_train=m["data"]["seed_train"], seed_test=m["data"]["seed_test"], batch=16,
         epochs=tr["epochs"], steps=tr["steps"], train_s=tr["seconds"], torch=m["torch"], qformat=q["format"],
-        qops=q["ops_quantized"], qact=q["activations"], qw=q["weights"], qcal=q["calibration"],
+        qops=q["ops_quantized"], qact=q["activations"], qw=q["weights"], qcal=q["calibration"], qtiles=q.get("calibration_tiles", 64),
+        qfloat=", ".join(f"`{n}`" for n in q.get("float_nodes", [])) or "none",
         filt=m["int8"]["filter"], visible=m["int8"].get("visible", "≥ 40 px visible"),
         command=m.get("command", "training/.venv/bin/python training/train.py --total-minutes 84"),
         textures=m["data"].get("textures") or "not used (not available when the data were made)",
