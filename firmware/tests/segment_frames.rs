@@ -150,12 +150,12 @@ fn detections_match_ground_truth() {
         out.tiles_skipped
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
-    // measured on this frame (13 spacers): recall 0.615, median error 1.455 px (on the 600-tile
-    // test set: recall 26 %, median 1.50 px, see models/README.md). Asserted just below the
-    // measurement, so a regression of the model or of the runtime (tiling, normalisation,
+    // measured on this frame (13 spacers): recall 0.615, median error 0.875 px (on the 600-tile
+    // test set: int8 recall 83.7 %, median 1.49 px, see models/README.md). Asserted just below
+    // the measurement, so a regression of the model or of the runtime (tiling, normalisation,
     // decoding; a broken runtime gives recall near 0) fails.
-    assert!(recall >= 0.5, "recall {recall}");
-    assert!(median <= 2.0, "median centroid error {median} px");
+    assert!(recall >= 0.6, "recall {recall}");
+    assert!(median <= 1.0, "median centroid error {median} px");
 }
 
 #[test]
