@@ -18,6 +18,7 @@
 //! max_iterations = 50
 //! refine_boresight = true
 //! sigma_boresight_deg = 3.0
+//! tower_clearance_m = 10.0   # no spacer this close to a tower (tower steel, insulators, dampers)
 //! attitude_bias_knot_s = 0.0   # > 0: a slowly varying attitude bias, knots this far apart
 //! sigma_attitude_bias_deg = 0.05
 //! attitude_bias_tau_s = 120.0
@@ -88,6 +89,7 @@ pub struct SolveSettings {
     pub min_depth_m: f64,
     pub max_reprojection_px: f64,
     pub max_plane_offset_m: f64,
+    pub tower_clearance_m: f64,
     pub association_gate_m: f64,
     pub min_views: usize,
     pub refine_boresight: bool,
@@ -119,6 +121,7 @@ impl Default for SolveSettings {
             min_depth_m: d.min_depth_m,
             max_reprojection_px: d.max_reprojection_px,
             max_plane_offset_m: d.max_plane_offset_m,
+            tower_clearance_m: d.tower_clearance_m,
             association_gate_m: d.association_gate_m,
             min_views: d.min_views,
             refine_boresight: d.refine_boresight,
@@ -151,6 +154,7 @@ impl SolveSettings {
             min_depth_m: self.min_depth_m,
             max_reprojection_px: self.max_reprojection_px,
             max_plane_offset_m: self.max_plane_offset_m,
+            tower_clearance_m: self.tower_clearance_m,
             association_gate_m: self.association_gate_m,
             min_views: self.min_views,
             refine_boresight: self.refine_boresight,
@@ -230,6 +234,12 @@ impl GroundSettings {
                     reason: format!("{value} is not a positive number"),
                 });
             }
+        }
+        if !(v.tower_clearance_m.is_finite() && v.tower_clearance_m >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "solve.tower_clearance_m",
+                reason: format!("{} is not a non-negative distance", v.tower_clearance_m),
+            });
         }
         if !(v.attitude_bias_knot_s.is_finite() && v.attitude_bias_knot_s >= 0.0) {
             return Err(ConfigError::Invalid {

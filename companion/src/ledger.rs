@@ -68,6 +68,9 @@ pub struct CorridorGate {
     pub max_sag_fraction: f64,
     /// Slack above the highest attachment chord and below the most sagged curve, metres.
     pub height_margin_m: f64,
+    /// No spacer lies this close (along the span) to a tower: what is there is tower steel, insulator
+    /// strings, clamps and dampers, metres (0 = no such zone).
+    pub tower_clearance_m: f64,
 }
 
 impl Default for CorridorGate {
@@ -77,7 +80,15 @@ impl Default for CorridorGate {
             max_across_m: 15.0,
             max_sag_fraction: 0.08,
             height_margin_m: 2.0,
+            tower_clearance_m: 0.0,
         }
+    }
+}
+
+impl SpanCoord {
+    /// Whether the point lies at least `clearance_m` (along the span) from both of its towers.
+    pub fn clear_of_towers(&self, clearance_m: f64) -> bool {
+        self.along_m.abs() >= clearance_m && (self.length_m - self.along_m).abs() >= clearance_m
     }
 }
 
@@ -481,6 +492,7 @@ impl LedgerEnu {
         (1..=self.n_spans())
             .filter_map(|s| self.span_coord(s, p_m))
             .filter(|c| c.along_m >= -gate.margin_m && c.along_m <= c.length_m + gate.margin_m)
+            .filter(|c| c.clear_of_towers(gate.tower_clearance_m))
             .filter(|c| c.across_m.abs() <= gate.max_across_m)
             .filter(|c| {
                 self.height_window_m(
@@ -606,6 +618,23 @@ mod tests {
             enu.corridor_coord(&Vector3::new(600.0, 0.0, -100.0), &gate)
                 .map(|c| c.span),
             Some(2)
+        );
+        // Tower clearance: at attachment height 4 m from tower 1 (its steel, insulators, dampers) is
+        // rejected with a 10 m clearance, 15 m from it is kept; without a clearance both pass.
+        let near = Vector3::new(4.0, 0.0, 30.5);
+        let clear = Vector3::new(15.0, 0.0, 30.5);
+        let zone = CorridorGate {
+            tower_clearance_m: 10.0,
+            ..gate
+        };
+        assert_eq!(enu.corridor_coord(&near, &zone), None);
+        assert_eq!(enu.corridor_coord(&clear, &zone).map(|c| c.span), Some(1));
+        assert_eq!(enu.corridor_coord(&near, &gate).map(|c| c.span), Some(1));
+        // The far end of span 1 is tower 2 (along 400 m), also cleared.
+        assert_eq!(
+            enu.corridor_coord(&Vector3::new(395.0, 0.0, 70.5), &zone)
+                .map(|c| c.span),
+            None
         );
     }
 

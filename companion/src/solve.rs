@@ -150,6 +150,11 @@ pub struct SolveConfig {
     pub phase_half_width_m: f64,
     /// Curve gate: spacers of one phase closer than this along the span are one spacer, metres.
     pub min_spacer_separation_m: f64,
+    /// Nothing this close to a tower (along the span) is a spacer: tower lattice, insulator strings,
+    /// suspension clamps and dampers, the segmenter's most persistent false detections, triangulate there
+    /// (the sim's end sub-spans are ≥ 0.6 of the inner ones, 20–30 m; real lines keep spacers well clear of
+    /// the clamps too), metres.
+    pub tower_clearance_m: f64,
     /// Tighten the association's gates to the keyframes' reported attitude accuracy (median σ) and the
     /// centroid σ, [`AssociationConfig::sigma_ray_rad`]; the fixed gates above stay the upper bounds. Off by
     /// default: with an unreported boresight bias (larger than the reported σ) the tight gates lose views
@@ -198,6 +203,7 @@ impl Default for SolveConfig {
             curve_tolerance_m: CurveGateConfig::default().tolerance_m,
             phase_half_width_m: CurveGateConfig::default().phase_half_width_m,
             min_spacer_separation_m: CurveGateConfig::default().min_separation_m,
+            tower_clearance_m: 10.0,
             adaptive_gates: false,
             sigma_boresight_deg: 3.0,
             sigma_calibration_px: 30.0,
@@ -541,6 +547,7 @@ fn solve_round(
         assign_gate_px: cfg.association_gate_px,
         min_views: cfg.min_views,
         max_sag_fraction: cfg.max_sag_fraction,
+        tower_clearance_m: cfg.tower_clearance_m,
         ..AssociationConfig::default()
     };
     let assoc = associate(&camera, frames, &input.ledger, &assoc_cfg).map_err(|e| match e {
@@ -742,7 +749,7 @@ fn solve_round(
             .ledger
             .assign_span(&position_m, assoc_cfg.span_margin_m, cfg.max_plane_offset_m)
             .or_else(|| input.ledger.span_coord(*span_hint, &position_m));
-        let Some(coord) = coord else {
+        let Some(coord) = coord.filter(|c| c.clear_of_towers(cfg.tower_clearance_m)) else {
             rejected += 1;
             continue;
         };

@@ -54,6 +54,8 @@ pub struct AssociationConfig {
     pub max_plane_offset_m: f64,
     /// Allowed distance beyond a span's towers, metres.
     pub span_margin_m: f64,
+    /// Votes and seeds this close (along the span) to a tower are tower parts, not spacers, metres.
+    pub tower_clearance_m: f64,
     /// Largest pixel distance between a projected seed and a detection assigned to it.
     pub assign_gate_px: f64,
     /// Votes a cluster needs to become a seed.
@@ -84,6 +86,7 @@ impl AssociationConfig {
             max_across_m: self.max_plane_offset_m,
             max_sag_fraction: self.max_sag_fraction,
             height_margin_m: self.height_margin_m,
+            tower_clearance_m: self.tower_clearance_m,
         }
     }
 }
@@ -98,6 +101,7 @@ impl Default for AssociationConfig {
             min_depth_m: 1.0,
             max_plane_offset_m: 15.0,
             span_margin_m: 10.0,
+            tower_clearance_m: 0.0,
             assign_gate_px: 20.0,
             min_votes: 4,
             min_views: 3,
@@ -213,6 +217,11 @@ pub fn associate(
         if v.is_nan() || v <= 0.0 || v.is_infinite() {
             return Err(AssociateError::BadParameter { name });
         }
+    }
+    if !(cfg.tower_clearance_m.is_finite() && cfg.tower_clearance_m >= 0.0) {
+        return Err(AssociateError::BadParameter {
+            name: "tower_clearance_m",
+        });
     }
     if let Some(frame) = frames.iter().position(|f| !f.pose.is_finite()) {
         return Err(AssociateError::NonFinitePose { frame });
