@@ -51,7 +51,7 @@ white balance, blur, noise, JPEG quality, spacer looks; towers and dampers as di
 biased towards spacers (≈ 60 % of the tiles hold one). Labels: the sim's class mask, instance RLEs and
 `centre_px` = exact projection of the spacer's geometric centre (the point the ground triangulates).
 
-Training: AdamW, one-cycle LR 4e-3 (time-based: 5 % warm-up, cosine), batch {batch} crops of
+Training: AdamW, one-cycle LR 4e-3 over the epochs or the time budget, whichever ends first (5 % warm-up, cosine), batch {batch} crops of
 128² at even offsets (70 % of them centred near a spacer when the tile holds one), random 90°
 rotations and flips, per-crop photometric randomisation on 80 % of the crops (channel gains, grey,
 contrast, brightness, gamma, polarity inversion: `train.photometric`, so the net keys on shape, not on
