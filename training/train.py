@@ -255,13 +255,14 @@ def main():
         logf.flush()
 
     t_start = time.time()
-    textures = None
+    command = "training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:])
+    textures, texture_names = None, []
     if not args.no_textures:
         from textures import extract
 
         textures = args.data / "textures"
-        names = [m["name"] for m in extract(textures)]
-        log(f"photo textures: {', '.join(names)} in {textures}")
+        texture_names = sorted(m["name"] for m in extract(textures))
+        log(f"photo textures: {', '.join(texture_names)} in {textures}")
     if not (args.reuse_data and (args.data / "train.npz").exists()):
         src = build_datasets(args.data, HERE.parent, args.n_train, args.n_test, args.tile,
                              args.seed_train, args.seed_test, textures)
@@ -285,12 +286,12 @@ def main():
     else:
         tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
                    args.lr)
-        tr["command"] = "training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:])
         if args.resume and (args.data / "training.json").exists():
             prev = json.loads((args.data / "training.json").read_text())
             tr = dict(steps=prev["steps"] + tr["steps"], seconds=prev["seconds"] + tr["seconds"],
                       epochs=prev["epochs"] + tr["epochs"],
                       stages=prev.get("stages", [prev]) + [dict(tr, lr=args.lr, resumed=str(args.resume))])
+        tr["command"] = command
         (args.data / "training.json").write_text(json.dumps(tr, indent=2) + "\n")
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)
@@ -322,11 +323,12 @@ def main():
         data=dict(n_train=len(train_set["images"]), n_test=len(test_set["images"]), tile=args.tile,
                   seed_train=args.seed_train, seed_test=args.seed_test,
                   textures=("used in the training split (scikit-image samples: "
-                            + ", ".join(sorted(p.stem for p in textures.glob("*.png"))) + ")"
-                            if textures is not None and "textures" in src else "not used")),
+                            + ", ".join(texture_names) + ")"
+                            if texture_names and "textures" in src else "not used")),
         sha256=dict(int8=manifest["int8_sha256"], fp32=manifest["fp32_sha256"]),
         torch=torch.__version__, total_seconds=time.time() - t_start,
-        command=tr.get("command", "training/.venv/bin/python training/train.py " + " ".join(sys.argv[1:])),
+        # An --export-only run keeps the command that trained the weights.
+        command=tr.get("command", command),
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     write_model_card(out, metrics)
