@@ -14,8 +14,9 @@
 //! conductor pixels (cells × s²) lie within `filter_radius_px` plus half the mask's larger
 //! bounding-box side of its centroid. The paper's fixed radius suits spacers of one size; a
 //! spacer clamps its conductors at its ends, so the conductors of a near (large) spacer lie
-//! further from its centroid than a fixed radius reaches: on the held-out sim tiles the fixed
-//! 48 px disc dropped a third of the correct detections of in-domain spacers, all large ones.
+//! further from its centroid than a fixed radius reaches: on 800 training-cover sim tiles a fixed
+//! 24 px disc dropped 56 of 193 correct detections (29 %, median area 2600 px); with the disc
+//! grown by half the extent (and the 48 px / 32 px defaults) none.
 
 pub mod components;
 pub mod support;
