@@ -330,6 +330,8 @@ fn random_scenario(rng: &mut ChaCha8Rng, seed: u64, covers: &[Cover]) -> Scenari
             start_time_us: 0,
             lead_in_m: 0.0,
             turn_radius_m: 30.0,
+            return_pass: false,
+            return_lateral_offset_m: None,
         },
         sensors: SensorSpec::default(),
         camera: CameraSpec::default(),

@@ -57,27 +57,12 @@ fn heading_of(d: Vector2<f64>) -> f64 {
 impl Trajectory {
     /// The trajectory of a flight over a world.
     pub fn new(world: &World, spec: &FlightSpec) -> Self {
-        let n = world.towers.len();
-        let mut vertices = Vec::with_capacity(n + 2);
-        for (i, t) in world.towers.iter().enumerate() {
-            let p = t.base_enu + t.crossarm_right * spec.lateral_offset_m;
-            let attach = t
-                .attach_heights_m
-                .iter()
-                .map(|(_, h)| *h)
-                .fold(0.0, f64::max);
-            let z = t.base_enu.z + attach + spec.height_above_attach_m;
-            vertices.push((Vector2::new(p.x, p.y), z));
-            let _ = i;
-        }
-        // Lead-in and lead-out along the first and last spans.
-        if n >= 2 && spec.lead_in_m > 0.0 {
-            let d0 = (vertices[1].0 - vertices[0].0).normalize();
-            let first = (vertices[0].0 - d0 * spec.lead_in_m, vertices[0].1);
-            let d1 = (vertices[n - 1].0 - vertices[n - 2].0).normalize();
-            let last = (vertices[n - 1].0 + d1 * spec.lead_in_m, vertices[n - 1].1);
-            vertices.insert(0, first);
-            vertices.push(last);
+        let mut vertices = Self::leg(world, spec, spec.lateral_offset_m);
+        if spec.return_pass {
+            // Back along the line at the return offset: the sidestep beyond the lead-out is the turn-around.
+            let mut back = Self::leg(world, spec, spec.return_offset_m());
+            back.reverse();
+            vertices.extend(back);
         }
         let mut stations = vec![0.0];
         for w in vertices.windows(2) {
@@ -89,6 +74,32 @@ impl Trajectory {
             stations,
             spec: *spec,
         }
+    }
+
+    /// One pass over the towers, first to last, `offset_m` to the right of the line axis at the height of
+    /// the flight, with the lead-in and lead-out along the first and last spans.
+    fn leg(world: &World, spec: &FlightSpec, offset_m: f64) -> Vec<(Vector2<f64>, f64)> {
+        let n = world.towers.len();
+        let mut vertices = Vec::with_capacity(n + 2);
+        for t in &world.towers {
+            let p = t.base_enu + t.crossarm_right * offset_m;
+            let attach = t
+                .attach_heights_m
+                .iter()
+                .map(|(_, h)| *h)
+                .fold(0.0, f64::max);
+            let z = t.base_enu.z + attach + spec.height_above_attach_m;
+            vertices.push((Vector2::new(p.x, p.y), z));
+        }
+        if n >= 2 && spec.lead_in_m > 0.0 {
+            let d0 = (vertices[1].0 - vertices[0].0).normalize();
+            let first = (vertices[0].0 - d0 * spec.lead_in_m, vertices[0].1);
+            let d1 = (vertices[n - 1].0 - vertices[n - 2].0).normalize();
+            let last = (vertices[n - 1].0 + d1 * spec.lead_in_m, vertices[n - 1].1);
+            vertices.insert(0, first);
+            vertices.push(last);
+        }
+        vertices
     }
 
     /// Horizontal path length, metres.
@@ -209,9 +220,10 @@ mod tests {
 
     #[test]
     fn paper_flight_is_45_m_above_ground_at_towers_and_follows_the_line() {
-        let (s, w) = world("paper");
+        let (mut s, w) = world("paper");
+        s.flight.return_pass = false;
         let tr = Trajectory::new(&w, &s.flight);
-        // About 400 keyframes at a 10 m baseline.
+        // About 400 keyframes at a 10 m baseline, one way.
         let keyframes = tr.length_m() / 10.0;
         assert!((380.0..420.0).contains(&keyframes), "{keyframes}");
         for t in &w.towers {
@@ -245,5 +257,56 @@ mod tests {
         assert!(axis.dot(&fwd) > 0.8);
         let moved = tr.state(101.0).position_enu - st.position_enu;
         assert!((moved.xy().norm() - 5.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn return_pass_flies_the_line_back_on_the_mirrored_offset() {
+        let (mut s, w) = world("paper");
+        s.flight.return_pass = false;
+        let one_way = Trajectory::new(&w, &s.flight);
+        s.flight.return_pass = true;
+        s.validate().unwrap();
+        let tr = Trajectory::new(&w, &s.flight);
+        let sidestep = 2.0 * s.flight.lateral_offset_m.abs();
+        assert!((tr.length_m() - (2.0 * one_way.length_m() + sidestep)).abs() < 1e-6);
+        // Halfway back along the middle span: heading reversed, on the other side of the axis, same height.
+        let (ta, tb) = (&w.towers[5], &w.towers[6]);
+        let mid = (ta.base_enu + tb.base_enu) / 2.0;
+        let along = (tb.base_enu - ta.base_enu).xy().normalize();
+        let right = Vector2::new(along.y, -along.x);
+        let samples: Vec<VehicleState> = (0..(tr.duration_s() as usize * 2))
+            .map(|k| tr.state(k as f64 * 0.5))
+            .collect();
+        let near_mid = |st: &&VehicleState| (st.position_enu.xy() - mid.xy()).norm() < 5.0;
+        let outbound = samples.iter().find(near_mid).unwrap();
+        let back = samples.iter().rev().find(near_mid).unwrap();
+        assert!(back.t_s > tr.duration_s() / 2.0);
+        let offset = |st: &VehicleState| (st.position_enu.xy() - mid.xy()).dot(&right);
+        assert!((offset(outbound) - s.flight.lateral_offset_m).abs() < 0.05);
+        assert!((offset(back) + s.flight.lateral_offset_m).abs() < 0.05);
+        assert!((back.position_enu.z - outbound.position_enu.z).abs() < 0.5);
+        assert!(back.velocity_enu.xy().normalize().dot(&along) < -0.999);
+        let axis = back
+            .camera_pose(&UnitQuaternion::identity())
+            .world_from_camera
+            * Vector3::z();
+        assert!(
+            axis.xy().normalize().dot(&along) < -0.99,
+            "the camera looks back along the line"
+        );
+        // It lands where it took off (on the return offset), with a finite state throughout the turn-around.
+        let end = tr.state(tr.duration_s());
+        let start = tr.state(0.0);
+        assert!((end.position_enu.xy() - start.position_enu.xy()).norm() < sidestep + 1e-6);
+        assert!(
+            samples
+                .iter()
+                .all(|st| st.position_enu.iter().all(|v| v.is_finite())
+                    && st.ned_from_body.coords.iter().all(|v| v.is_finite()))
+        );
+        // Offsets too close for the sidestep turn-around are refused.
+        s.flight.return_lateral_offset_m = Some(s.flight.lateral_offset_m + 0.5);
+        let err = s.validate().unwrap_err().to_string();
+        assert!(err.contains("return_lateral_offset_m"), "{err}");
     }
 }

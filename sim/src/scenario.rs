@@ -287,6 +287,27 @@ pub struct FlightSpec {
     /// Radius of the turn at a tower, metres (heading changes smoothly over it).
     #[serde(default = "default_turn_radius")]
     pub turn_radius_m: f64,
+    /// Fly the line back after the lead-out, as an inspection flight that returns to its take-off point does.
+    /// The return leg looks along the line the other way, which makes a fixed camera tilt observable: in a
+    /// single pass flown in one direction it cannot be told from the conductor's height.
+    #[serde(default)]
+    pub return_pass: bool,
+    /// Horizontal offset of the return leg from the line axis, metres, positive to the right of the outbound
+    /// direction; by default the mirror of `lateral_offset_m`. The turn-around is a sidestep between the two
+    /// offsets beyond the lead-out, so they must be at least [`MIN_RETURN_SIDESTEP_M`] apart.
+    #[serde(default)]
+    pub return_lateral_offset_m: Option<f64>,
+}
+
+/// Smallest distance between the outbound and the return leg, metres.
+pub const MIN_RETURN_SIDESTEP_M: f64 = 2.0;
+
+impl FlightSpec {
+    /// Horizontal offset of the return leg (meaningful with `return_pass`), metres.
+    pub fn return_offset_m(&self) -> f64 {
+        self.return_lateral_offset_m
+            .unwrap_or(-self.lateral_offset_m)
+    }
 }
 
 fn default_start_us() -> u64 {
@@ -751,6 +772,25 @@ impl Scenario {
             500.0,
             "1..500 m",
         )?;
+        if let Some(r) = fl.return_lateral_offset_m {
+            range(
+                "flight.return_lateral_offset_m",
+                r,
+                -100.0,
+                100.0,
+                "-100..100 m",
+            )?;
+        }
+        if fl.return_pass
+            && (fl.return_offset_m() - fl.lateral_offset_m).abs() < MIN_RETURN_SIDESTEP_M
+        {
+            return Err(ScenarioError::Geometry(format!(
+                "flight.return_pass: the return leg's offset ({} m) must be at least {MIN_RETURN_SIDESTEP_M} m \
+                 from the outbound leg's ({} m); set flight.return_lateral_offset_m",
+                fl.return_offset_m(),
+                fl.lateral_offset_m
+            )));
+        }
         let s = &self.sensors;
         range(
             "sensors.rtk_h_sigma_m",
