@@ -347,7 +347,8 @@ fn span_up_errors(
 }
 
 /// The survey's ground settings (`GROUND_CONFIG_TOML` in `sim/src/survey/runner.rs`): boresight refined under a
-/// 0.03° prior.
+/// 0.03° prior. Without the survey's `min_score = 0.7`: the clutter of these scenes is scored 0.6, and it is
+/// here to test the solve with false detections in it.
 const SURVEY_SOLVE_TOML: &str =
     "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\n";
 
@@ -425,4 +426,57 @@ fn one_direction_forward_oblique_pass_needs_a_bounded_boresight() {
     );
     let (du, _) = mean_up_error(&tight, &scene.truth);
     assert!(du.abs() < 0.015, "clutter: mean dU {du}");
+}
+
+/// The paper scenario's flight plan since session 4: out along the line and back on the other side. A camera
+/// tilt nobody calibrated (0.3° about the camera x axis, with the paper's other boresight components) drifting
+/// by 0.0005°/s (2 mrad over the out-and-back flight), with clutter on and off the conductors, solved with a prior loose enough to admit it (1°).
+/// Flown one way, the drift and the false detections leave a common vertical error in every span; flown out
+/// and back, the two viewing directions pin the tilt down.
+#[test]
+fn out_and_back_passes_pin_down_a_drifting_tilt() {
+    let mut cfg = GroundSettings::from_toml(SURVEY_SOLVE_TOML)
+        .unwrap()
+        .solve
+        .to_config();
+    cfg.sigma_boresight_deg = 1.0;
+    let one_way = SceneParams {
+        attitude_bias_rad: Vector3::new(
+            0.3f64.to_radians(),
+            -0.08f64.to_radians(),
+            0.03f64.to_radians(),
+        ),
+        attitude_bias_drift_rad_s: Vector3::new(0.0005f64.to_radians(), 0.0, 0.0),
+        false_per_frame: 0.3,
+        conductor_false_per_frame: 0.3,
+        ..forward_oblique_pass()
+    };
+    let out_and_back = SceneParams {
+        passes_m: vec![1.5, -1.5],
+        ..one_way.clone()
+    };
+    let mut worst = [0.0f64; 2];
+    for (k, p) in [&one_way, &out_and_back].into_iter().enumerate() {
+        let scene = forward_oblique_scene(p);
+        let sol = solve_survey(&scene.input, &cfg).unwrap();
+        let (du, n) = mean_up_error(&sol, &scene.truth);
+        let per_span = span_up_errors(&sol, &scene.truth, p.spans);
+        println!(
+            "passes {:?}: {n} spacers of {}, mean dU {du:+.4} m, per span {per_span:+.3?}",
+            p.passes_m,
+            scene.truth.len()
+        );
+        assert!(n >= scene.truth.len(), "{n} of {}", scene.truth.len());
+        worst[k] = per_span.iter().fold(0.0, |m, d| m.max(d.abs()));
+    }
+    println!(
+        "worst span |dU|: one way {:.4} m, out and back {:.4} m",
+        worst[0], worst[1]
+    );
+    assert!(worst[0] > 0.025, "one way {}", worst[0]);
+    assert!(
+        worst[1] < 0.01 && worst[1] < 0.25 * worst[0],
+        "out and back {}",
+        worst[1]
+    );
 }

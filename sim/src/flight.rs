@@ -268,7 +268,14 @@ mod tests {
         s.validate().unwrap();
         let tr = Trajectory::new(&w, &s.flight);
         let sidestep = 2.0 * s.flight.lateral_offset_m.abs();
-        assert!((tr.length_m() - (2.0 * one_way.length_m() + sidestep)).abs() < 1e-6);
+        // The two legs differ a little in length: each angle tower's turn has an inside and an outside.
+        let other_side = FlightSpec {
+            lateral_offset_m: s.flight.return_offset_m(),
+            return_pass: false,
+            ..s.flight
+        };
+        let back_length = Trajectory::new(&w, &other_side).length_m();
+        assert!((tr.length_m() - (one_way.length_m() + back_length + sidestep)).abs() < 1e-6);
         // Halfway back along the middle span: heading reversed, on the other side of the axis, same height.
         let (ta, tb) = (&w.towers[5], &w.towers[6]);
         let mid = (ta.base_enu + tb.base_enu) / 2.0;
