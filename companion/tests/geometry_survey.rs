@@ -1,7 +1,7 @@
 //! The whole geometric solve on seeded synthetic surveys with stated noise (centroid σ 0.5 px, RTK σ 2 cm
 //! horizontal / 3 cm vertical, attitude σ 0.03°, a constant camera-frame attitude bias of (0.5°, −0.4°, 0.3°),
-//! 0.3 false detections per frame, two passes flown back and forth), the paper's single forward-oblique pass
-//! with an unreported boresight, and its bad-input errors.
+//! 0.3 false detections per frame, two passes flown back and forth), the paper's forward-oblique pass with an
+//! unreported boresight flown one way and out and back, and its bad-input errors.
 
 mod geometry_scene;
 
@@ -285,7 +285,7 @@ fn bad_input_is_a_clear_error() {
     assert_eq!(solve_survey(&cam, &cfg), Err(SolveError::InvalidCamera));
 }
 
-/// The paper's flight: one pass in one direction, 13 m above the attachments and 1.5 m to the side, the camera
+/// The paper scenario's outbound leg (its whole flight until session 4): one pass in one direction, 13 m above the attachments and 1.5 m to the side, the camera
 /// pitched 35° below the horizon, keyframes every 5 m; a constant unreported boresight of (0.05°, −0.08°, 0.03°)
 /// about the camera axes and 0.02° white attitude noise (reported σ 0.055°, bias included, as the onboard does).
 fn forward_oblique_pass() -> SceneParams {
