@@ -285,9 +285,10 @@ fn bad_input_is_a_clear_error() {
     assert_eq!(solve_survey(&cam, &cfg), Err(SolveError::InvalidCamera));
 }
 
-/// The paper scenario's outbound leg (its whole flight until session 4): one pass in one direction, 13 m above the attachments and 1.5 m to the side, the camera
-/// pitched 35° below the horizon, keyframes every 5 m; a constant unreported boresight of (0.05°, −0.08°, 0.03°)
-/// about the camera axes and 0.02° white attitude noise (reported σ 0.055°, bias included, as the onboard does).
+/// The paper scenario's outbound leg (its whole flight until session 4): one pass in one direction, 13 m above
+/// the attachments and 1.5 m to the side, the camera pitched 35° below the horizon, keyframes every 5 m; a
+/// constant unreported boresight of (0.05°, −0.08°, 0.03°) about the camera axes and 0.02° white attitude noise
+/// (reported σ 0.055°, bias included, as the onboard does).
 fn forward_oblique_pass() -> SceneParams {
     SceneParams {
         spans: 3,
@@ -430,7 +431,8 @@ fn one_direction_forward_oblique_pass_needs_a_bounded_boresight() {
 
 /// The paper scenario's flight plan since session 4: out along the line and back on the other side. A camera
 /// tilt nobody calibrated (0.3° about the camera x axis, with the paper's other boresight components) drifting
-/// by 0.0005°/s (2 mrad over the out-and-back flight), with clutter on and off the conductors, solved with a prior loose enough to admit it (1°).
+/// by 0.0005°/s (2 mrad over the out-and-back flight), with clutter on and off the conductors, solved with a
+/// prior loose enough to admit it (1°).
 /// Flown one way, the drift and the false detections leave a common vertical error in every span; flown out
 /// and back, the two viewing directions pin the tilt down.
 #[test]
@@ -466,7 +468,7 @@ fn out_and_back_passes_pin_down_a_drifting_tilt() {
             p.passes_m,
             scene.truth.len()
         );
-        assert!(n >= scene.truth.len(), "{n} of {}", scene.truth.len());
+        assert_eq!(n, scene.truth.len(), "every spacer once, no ghost");
         worst[k] = per_span.iter().fold(0.0, |m, d| m.max(d.abs()));
     }
     println!(
