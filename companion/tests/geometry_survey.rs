@@ -7,7 +7,7 @@ mod geometry_scene;
 
 use geometry_scene::{SceneParams, generate};
 use nalgebra::Vector3;
-use sagscope_companion::config::GroundSettings;
+use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML};
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
 use sagscope_companion::solve::{SolveConfig, SolveError, SurveySolution, solve_survey};
@@ -347,11 +347,14 @@ fn span_up_errors(
         .collect()
 }
 
-/// The survey's ground settings (`GROUND_CONFIG_TOML` in `sim/src/survey/runner.rs`): boresight refined under a
-/// 0.03° prior. Without the survey's `min_score = 0.7`: the clutter of these scenes is scored 0.6, and it is
-/// here to test the solve with false detections in it.
-const SURVEY_SOLVE_TOML: &str =
-    "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\n";
+/// The survey's solve settings ([`SURVEY_GROUND_TOML`]: boresight refined under a 0.03° prior) without its
+/// `min_score = 0.7` score cut: the clutter of these scenes is scored 0.6, and it is here to test the solve
+/// with false detections in it.
+fn survey_solve() -> sagscope_companion::config::SolveSettings {
+    let mut solve = GroundSettings::from_toml(SURVEY_GROUND_TOML).unwrap().solve;
+    solve.min_score = sagscope_companion::config::SolveSettings::default().min_score;
+    solve
+}
 
 /// The forward-oblique scene with the onboard's reported attitude σ (0.055°: noise, bias and gimbal together).
 fn forward_oblique_scene(p: &SceneParams) -> geometry_scene::Scene {
@@ -364,10 +367,7 @@ fn forward_oblique_scene(p: &SceneParams) -> geometry_scene::Scene {
 
 #[test]
 fn one_direction_forward_oblique_pass_needs_a_bounded_boresight() {
-    let survey = GroundSettings::from_toml(SURVEY_SOLVE_TOML)
-        .unwrap()
-        .solve
-        .to_config();
+    let survey = survey_solve().to_config();
     assert!(survey.refine_boresight && (survey.sigma_boresight_deg - 0.03).abs() < 1e-12);
     let fixed = SolveConfig {
         refine_boresight: false,
@@ -437,10 +437,7 @@ fn one_direction_forward_oblique_pass_needs_a_bounded_boresight() {
 /// and back, the two viewing directions pin the tilt down.
 #[test]
 fn out_and_back_passes_pin_down_a_drifting_tilt() {
-    let mut cfg = GroundSettings::from_toml(SURVEY_SOLVE_TOML)
-        .unwrap()
-        .solve
-        .to_config();
+    let mut cfg = survey_solve().to_config();
     cfg.sigma_boresight_deg = 1.0;
     let one_way = SceneParams {
         attitude_bias_rad: Vector3::new(

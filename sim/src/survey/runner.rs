@@ -154,24 +154,8 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     ))
 }
 
-/// The ground settings of a survey. The boresight correction is refined under a 0.03° prior: a single pass
-/// flown in one direction with the gimbal forward-oblique turns an unreported camera tilt into spacers
-/// displaced by the tilt times their viewing distances (the paper scenario's 0.05° gave −9 cm and every
-/// span's sag too large), and the images of one straight pass only weakly see the tilt and not at all a
-/// rotation about the flight line, which under the solver's default 3° prior wandered by ~1° with the
-/// segmenter's false detections (smoke survey replayed: +6 % / +25 %). Replayed recordings (seed 1): paper
-/// half resolution mean |error| 0.094 → 0.066 m, 4K 0.158 → 0.128 m, inclined 0.037 → 0.035 m, harsh
-/// 0.269 → 0.266 m (the inclined span worst case rises 0.90 → 1.46 %). The association's gates follow the
-/// reported attitude accuracy (the onboard is configured with the simulated IMU's).
-///
-/// Detections scoring under 0.7 (mean P(spacer) over the mask) are kept in the database but left out of the
-/// solve: the onboard sends ≈ 22 detections per keyframe, of which one or two are spacers, and on 160
-/// half-resolution paper frames the cut keeps 83 % of the true detections and 22 % of the false ones
-/// (tower lattice, insulators, road markings). Replayed on the session-4 out-and-back recordings (paper
-/// seeds 1–3, harsh and inclined seed 1, half resolution), mean |error| 0.044 / 0.037 / 0.049 / 0.137 /
-/// 0.038 m → 0.041 / 0.030 / 0.042 / 0.095 / 0.033 m; worst span 1.03 / 1.00 / 0.67 / 4.37 / 0.70 % →
-/// 1.21 / 1.01 / 0.80 / 1.51 / 0.62 % (0.65 and 0.75 gave harsh 2.5 %).
-pub const GROUND_CONFIG_TOML: &str = "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\nmin_score = 0.7\n";
+/// The ground settings of a simulated survey: [`sagscope_companion::config::SURVEY_GROUND_TOML`].
+pub const GROUND_CONFIG_TOML: &str = sagscope_companion::config::SURVEY_GROUND_TOML;
 
 struct Ground {
     child: Child,
