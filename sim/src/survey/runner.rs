@@ -154,9 +154,6 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     ))
 }
 
-/// The ground settings of a simulated survey: [`sagscope_companion::config::SURVEY_GROUND_TOML`].
-pub const GROUND_CONFIG_TOML: &str = sagscope_companion::config::SURVEY_GROUND_TOML;
-
 struct Ground {
     child: Child,
     stdin: Option<ChildStdin>,
@@ -241,7 +238,8 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     let onboard_toml = out.join("onboard.toml");
     std::fs::write(&onboard_toml, onboard_config_toml(&s)?)?;
     let ground_toml = out.join("ground.toml");
-    std::fs::write(&ground_toml, GROUND_CONFIG_TOML)?;
+    // The survey's ground settings (why each one: `sagscope_companion::config::SURVEY_GROUND_TOML`).
+    std::fs::write(&ground_toml, sagscope_companion::config::SURVEY_GROUND_TOML)?;
 
     // Ports.
     let ground_port = free_udp_port()?;
