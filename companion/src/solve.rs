@@ -443,6 +443,18 @@ fn log_round(name: &str, s: &SurveySolution) {
         variance_factor = s.stats.variance_factor,
         "survey solve round"
     );
+    for sp in &s.spacers {
+        tracing::trace!(
+            round = name,
+            id = sp.id,
+            span = sp.span,
+            along_m = sp.along_span_m,
+            up_m = sp.position_m.z,
+            views = sp.n_views,
+            reprojection_rms_px = sp.reprojection_rms_px,
+            "spacer"
+        );
+    }
 }
 
 /// A triangulated track: span, members (frame, detection), position.

@@ -122,11 +122,18 @@ fn free_udp_port() -> Result<u16> {
     Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
+/// Keyframe baseline of a survey as a share of the planned distance between frames: every frame at the planned
+/// ground speed is a keyframe, with room for the speed and timing jitter (with the baseline equal to the frame
+/// spacing, the jitter dropped every third frame of the paper flight: 1045 keyframes of 1584 frames).
+pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
+
 /// The onboard configuration the survey gives the onboard: the scenario's camera, origin and the attitude
 /// accuracy of its simulated IMU and gimbal (noise, bias and gimbal σ together), as an operator would
-/// configure it from the units' data sheets.
+/// configure it from the units' data sheets; the keyframe baseline follows the flight plan
+/// ([`KEYFRAME_BASELINE_SHARE`] of the distance between frames).
 pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     let c = s.camera.camera_model()?;
+    let baseline_m = KEYFRAME_BASELINE_SHARE * s.flight.speed_m_s / s.flight.frame_rate_hz;
     let e = &s.sensors;
     let attitude_sigma_deg =
         (e.attitude_sigma_deg.powi(2) + e.attitude_bias_deg.powi(2) + e.gimbal_sigma_deg.powi(2))
@@ -135,7 +142,8 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
     Ok(format!(
         "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
          p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\nattitude_sigma_deg = {:?}\n\
-         origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[uplink]\ndrain_timeout_ms = 120000\n",
+         origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[keyframe]\nbaseline_m = {:?}\n\n\
+         [uplink]\ndrain_timeout_ms = 120000\n",
         c.width_px,
         c.height_px,
         c.f_px,
@@ -150,7 +158,8 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         attitude_sigma_deg,
         s.origin.lat_deg,
         s.origin.lon_deg,
-        s.origin.h_m
+        s.origin.h_m,
+        baseline_m
     ))
 }
 
@@ -414,4 +423,43 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
         solved: log.lock().map(|l| l.clone()).unwrap_or_default(),
         last_frame_at_s,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sagscope_firmware::config::OnboardConfig;
+    use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
+
+    /// The paper flight through the onboard's keyframe selector, configured as a survey configures it, on the
+    /// positions the onboard is told (RTK errors included): every frame but the first few turns is a keyframe.
+    #[test]
+    fn every_paper_frame_is_a_keyframe() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
+        let s = Scenario::load(&path).unwrap();
+        let toml = onboard_config_toml(&s).unwrap();
+        let cfg = OnboardConfig::from_toml(&toml).expect("the survey's onboard config parses");
+        let kf = cfg.keyframe_config();
+        let spacing_m = s.flight.speed_m_s / s.flight.frame_rate_hz;
+        assert!((kf.baseline_m - KEYFRAME_BASELINE_SHARE * spacing_m).abs() < 1e-9);
+        let world = crate::world::World::build(&s).unwrap();
+        let tr = Trajectory::new(&world, &s.flight);
+        let sensors = SensorModel::new(&s.sensors, tr.duration_s(), s.seed);
+        let mut selector = KeyframeSelector::new(kf);
+        let n = tr.frame_count();
+        let mut kept = 0;
+        for k in 0..n {
+            let shot = cli::frame_shot(&s, &tr, &sensors, k);
+            let t_s = (shot.nominal_us - s.flight.start_time_us) as f64 / 1e6;
+            let reported = shot.pose.centre_enu + sensors.position_error_enu(t_s);
+            if selector.decide(shot.nominal_us, Some(&reported)) == Decision::Keyframe {
+                kept += 1;
+            }
+        }
+        assert!(n > 1500, "{n} frames");
+        assert!(
+            kept as f64 >= 0.99 * n as f64,
+            "{kept} keyframes of {n} frames"
+        );
+    }
 }
