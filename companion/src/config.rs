@@ -181,14 +181,17 @@ impl SolveSettings {
 /// 0.269 → 0.266 m (the inclined span worst case rises 0.90 → 1.46 %). The association's gates follow the
 /// reported attitude accuracy (the onboard is configured with the simulated IMU's).
 ///
-/// Detections scoring under 0.7 (mean P(spacer) over the mask) are kept in the database but left out of the
+/// Detections scoring under 0.8 (mean P(spacer) over the mask) are kept in the database but left out of the
 /// solve: the onboard sends ≈ 22 detections per keyframe, of which one or two are spacers, and on 160
-/// half-resolution paper frames the cut keeps 83 % of the true detections and 22 % of the false ones
-/// (tower lattice, insulators, road markings). Replayed on the session-4 out-and-back recordings (paper
-/// seeds 1–3, harsh and inclined seed 1, half resolution), mean |error| 0.044 / 0.037 / 0.049 / 0.137 /
-/// 0.038 m → 0.041 / 0.030 / 0.042 / 0.095 / 0.033 m; worst span 1.03 / 1.00 / 0.67 / 4.37 / 0.70 % →
-/// 1.21 / 1.01 / 0.80 / 1.51 / 0.62 % (0.65 and 0.75 gave harsh 2.5 %).
-pub const SURVEY_GROUND_TOML: &str = "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\nmin_score = 0.7\n";
+/// half-resolution paper frames a cut at 0.7 kept 83 % of the true detections and 22 % of the false ones
+/// (tower lattice, insulators, road markings). Session 4 chose 0.7 on its recordings (1045 keyframes per paper
+/// flight). Since every frame is a keyframe (session 5: 1583), a spacer has about 1.5× the views and a stricter
+/// cut pays: replayed on the session-5 recordings (paper seeds 1–3, inclined and harsh seed 1, half resolution),
+/// worst span 0.84 / 0.77 / 0.70 / 0.61 / 2.22 % at 0.7, 0.80 / 0.76 / 1.09 / 0.55 / 0.20 % at 0.75,
+/// **0.68 / 0.72 / 0.90 / 0.45 / 0.62 % at 0.8**, 0.72 / 0.40 / 0.94 / 0.34 / 2.60 % at 0.85 (mean |error|
+/// at 0.8: 0.031 / 0.032 / 0.041 / 0.022 / 0.032 m). Tuned on the runs it is reported on, and the landscape is
+/// rough (harsh swings by 2 points between neighbouring cuts): the false detections are the limit, not the cut.
+pub const SURVEY_GROUND_TOML: &str = "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\nmin_score = 0.8\n";
 
 /// The whole settings file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

@@ -348,7 +348,7 @@ fn span_up_errors(
 }
 
 /// The survey's solve settings ([`SURVEY_GROUND_TOML`]: boresight refined under a 0.03° prior) without its
-/// `min_score = 0.7` score cut: the clutter of these scenes is scored 0.6, and it is here to test the solve
+/// `min_score = 0.8` score cut: the clutter of these scenes is scored 0.6, and it is here to test the solve
 /// with false detections in it.
 fn survey_solve() -> sagscope_companion::config::SolveSettings {
     let mut solve = GroundSettings::from_toml(SURVEY_GROUND_TOML).unwrap().solve;

@@ -63,12 +63,13 @@ fn survey(exe: &Path, out: PathBuf, restart: Option<usize>) -> SurveyOutcome {
     run_survey(&opts).expect("survey")
 }
 
-/// Largest |error| of a span's sag, %. Measured 2026-12-13 with the retrained segmenter of that day (both
-/// runs identical): span 1 +4.86 % (1 spacer recovered of 3), span 2 +2.31 % (2 of 3): the fit leans on the
-/// ledger's attachment heights. The bound sits above that; the paper-scenario target is ±0.5 %.
-const MAX_ABS_ERROR_PCT: f64 = 7.0;
-/// Largest mean |error| over the spans, m (measured 0.098 m).
-const MAX_MEAN_ABS_ERROR_M: f64 = 0.15;
+/// Largest |error| of a span's sag, %. Measured 2026-12-13 (session 5: the survey's ground cuts detections
+/// scoring under 0.8; both runs identical): span 1 −1.47 %, span 2 +0.55 %, 2 spacers each (session 4 at 0.7:
+/// +4.86 % and +2.31 %, 1 and 2 spacers; replays of seeds 11 and 12 at 0.7 gave up to 3.0 %). With two
+/// spacers per span the fit leans on the ledger's attachment heights; the paper-scenario target is ±0.5 %.
+const MAX_ABS_ERROR_PCT: f64 = 4.0;
+/// Largest mean |error| over the spans, m (measured 0.028 m; session 4: 0.098 m).
+const MAX_MEAN_ABS_ERROR_M: f64 = 0.08;
 
 #[test]
 fn smoke_survey_with_loss_and_a_ground_restart() {
