@@ -432,7 +432,8 @@ mod tests {
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
 
     /// The paper flight through the onboard's keyframe selector, configured as a survey configures it, on the
-    /// positions the onboard is told (RTK errors included): every frame but the first few turns is a keyframe.
+    /// positions the onboard is told (RTK errors included): at least 99 % of the frames are keyframes (with the
+    /// baseline equal to the frame spacing, 1068 of 1584).
     #[test]
     fn every_paper_frame_is_a_keyframe() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
