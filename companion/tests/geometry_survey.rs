@@ -7,7 +7,7 @@ mod geometry_scene;
 
 use geometry_scene::{SceneParams, generate};
 use nalgebra::Vector3;
-use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML};
+use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML, SolveSettings};
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
 use sagscope_companion::solve::{SolveConfig, SolveError, SurveySolution, solve_survey};
@@ -350,9 +350,9 @@ fn span_up_errors(
 /// The survey's solve settings ([`SURVEY_GROUND_TOML`]: boresight refined under a 0.03° prior) without its
 /// `min_score = 0.8` score cut: the clutter of these scenes is scored 0.6, and it is here to test the solve
 /// with false detections in it.
-fn survey_solve() -> sagscope_companion::config::SolveSettings {
+fn survey_solve() -> SolveSettings {
     let mut solve = GroundSettings::from_toml(SURVEY_GROUND_TOML).unwrap().solve;
-    solve.min_score = sagscope_companion::config::SolveSettings::default().min_score;
+    solve.min_score = SolveSettings::default().min_score;
     solve
 }
 

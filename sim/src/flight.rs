@@ -1,7 +1,7 @@
 //! The flight along the line (and, with `return_pass`, back on the other side): a horizontal path offset from
 //! the line axis, corners rounded at angle towers, altitude following the chord through the attachment
-//! points, constant ground speed; vehicle attitude
-//! (FRD w.r.t. NED, nose along the path, slight nose-down pitch), a stabilised gimbal and the camera pose.
+//! points, constant ground speed; vehicle attitude (FRD w.r.t. NED, nose along the path, slight nose-down
+//! pitch), a stabilised gimbal and the camera pose.
 
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::frames;
