@@ -194,6 +194,7 @@ fn paper_adjustment(
                 camera: cam_of[&by_seq[&seq]],
                 point,
                 observed: v.observed_px,
+                sigma_scale: 1.0,
             });
         }
     }

@@ -213,6 +213,7 @@ impl BalProblem {
                 camera,
                 point,
                 observed,
+                sigma_scale: 1.0,
             });
         }
         let mut cameras = Vec::with_capacity(nc);

@@ -15,6 +15,8 @@
 //! sigma_centroid_px = 1.0
 //! huber_px = 3.0           # robust loss scale; cauchy_px instead selects Cauchy
 //! min_score = 0.3
+//! score_sigma_gain = 0.0     # > 0: centroid σ × exp(gain · (score_sigma_full − score)), at least 1×
+//! score_sigma_full = 0.95
 //! max_iterations = 50
 //! refine_boresight = true
 //! sigma_boresight_deg = 3.0
@@ -84,6 +86,8 @@ pub struct SolveSettings {
     pub huber_px: Option<f64>,
     pub cauchy_px: Option<f64>,
     pub min_score: f64,
+    pub score_sigma_gain: f64,
+    pub score_sigma_full: f64,
     pub drop_border: bool,
     pub min_ray_angle_deg: f64,
     pub min_depth_m: f64,
@@ -116,6 +120,8 @@ impl Default for SolveSettings {
             huber_px,
             cauchy_px,
             min_score: d.min_score,
+            score_sigma_gain: d.score_sigma.0,
+            score_sigma_full: d.score_sigma.1,
             drop_border: d.drop_border,
             min_ray_angle_deg: d.min_ray_angle_deg,
             min_depth_m: d.min_depth_m,
@@ -149,6 +155,7 @@ impl SolveSettings {
             sigma_centroid_px: self.sigma_centroid_px,
             loss,
             min_score: self.min_score,
+            score_sigma: (self.score_sigma_gain, self.score_sigma_full),
             drop_border: self.drop_border,
             min_ray_angle_deg: self.min_ray_angle_deg,
             min_depth_m: self.min_depth_m,
@@ -256,6 +263,21 @@ impl GroundSettings {
                     reason: format!("{value} is not a positive number"),
                 });
             }
+        }
+        if !(v.score_sigma_gain.is_finite() && v.score_sigma_gain >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "solve.score_sigma_gain",
+                reason: format!(
+                    "{} is not a non-negative gain (0 turns the weighting off)",
+                    v.score_sigma_gain
+                ),
+            });
+        }
+        if !v.score_sigma_full.is_finite() {
+            return Err(ConfigError::Invalid {
+                key: "solve.score_sigma_full",
+                reason: format!("{} is not a score", v.score_sigma_full),
+            });
         }
         if !(v.tower_clearance_m.is_finite() && v.tower_clearance_m >= 0.0) {
             return Err(ConfigError::Invalid {

@@ -123,6 +123,12 @@ pub struct SolveConfig {
     pub loss: LossKind,
     /// Detections with a lower score are ignored.
     pub min_score: f64,
+    /// Score weighting: a detection's centroid σ is `sigma_centroid_px · exp(gain · (full − score))`, at least
+    /// `sigma_centroid_px`, with (`gain`, `full`) = this; gain 0 weighs every kept detection the same. The
+    /// segmenter's centroid error grows steeply as its score falls (held-out tiles, median: 1.1 px at ≥ 0.9,
+    /// 1.9 px at 0.8–0.9, 3.6 px at 0.7–0.8, 5.6 px below), so a soft weight keeps the views a hard cut
+    /// would drop without letting them pull like the sharp ones.
+    pub score_sigma: (f64, f64),
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
     /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
@@ -190,6 +196,7 @@ impl Default for SolveConfig {
             sigma_centroid_px: 1.0,
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
+            score_sigma: (0.0, 0.95),
             drop_border: false,
             require_conductor_support: true,
             min_ray_angle_deg: 2.0,
@@ -526,6 +533,11 @@ pub fn adjustment_model<'a>(
     (model, cameras)
 }
 
+/// The centroid σ of a detection with this score, relative to `sigma_centroid_px` ([`SolveConfig::score_sigma`]).
+pub fn score_sigma_scale(score: f64, (gain, full): (f64, f64)) -> f64 {
+    (gain * (full - score)).exp().clamp(1.0, 1e3)
+}
+
 /// One association → triangulation → adjustment round on `frames` (poses possibly corrected), starting the
 /// adjustment from the reported poses and `init_boresight`.
 #[allow(clippy::too_many_arguments)]
@@ -636,10 +648,12 @@ fn solve_round(
     let mut obs_member = Vec::new();
     for (p, (_, members, _)) in tracks.iter().enumerate() {
         for &(f, d) in members {
+            let score = input.keyframes[order[f]].detections[det_index[f][d]].score;
             observations.push(Observation {
                 camera: cam_of_frame[&f],
                 point: p,
                 observed: frames[f].detections[d],
+                sigma_scale: score_sigma_scale(score, cfg.score_sigma),
             });
             obs_member.push((f, d));
         }
@@ -975,4 +989,23 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::score_sigma_scale;
+
+    #[test]
+    fn score_sigma_grows_as_the_score_falls_and_never_shrinks() {
+        // Off: every detection weighs the same.
+        assert_eq!(score_sigma_scale(0.4, (0.0, 0.95)), 1.0);
+        // At or above the full score: the nominal σ, never less.
+        assert_eq!(score_sigma_scale(0.95, (10.0, 0.95)), 1.0);
+        assert_eq!(score_sigma_scale(1.0, (10.0, 0.95)), 1.0);
+        // Below: exp(gain · shortfall).
+        assert!((score_sigma_scale(0.85, (10.0, 0.95)) - 1f64.exp()).abs() < 1e-12);
+        assert!(score_sigma_scale(0.75, (10.0, 0.95)) > score_sigma_scale(0.85, (10.0, 0.95)));
+        // Bounded, so a zero score cannot make the weight vanish into a singular system.
+        assert_eq!(score_sigma_scale(0.0, (1e3, 0.95)), 1e3);
+    }
 }

@@ -313,7 +313,46 @@ fn forward_oblique_pass() -> SceneParams {
         attitude_bias_drift_rad_s: Vector3::zeros(),
         false_per_frame: 0.0,
         conductor_false_per_frame: 0.0,
+        poor_share: 0.0,
+        poor_score: 0.75,
+        poor_sigma_px: 4.0,
         seed: 17,
+    }
+}
+
+#[test]
+fn score_weighting_discounts_poor_detections() {
+    // The paper-like pass, with 40 % of the true detections poor (score 0.75, 5 px off instead of 1 px), as the
+    // segmenter's low-score ones are. Weighting by score must beat weighing every detection the same, on
+    // every seed (measured: 0.107 / 0.115 / 0.105 m uniform, 0.067 / 0.069 / 0.071 m weighted).
+    for seed in [17, 18, 19] {
+        let p = SceneParams {
+            poor_share: 0.4,
+            poor_sigma_px: 5.0,
+            seed,
+            ..forward_oblique_pass()
+        };
+        let scene = forward_oblique_scene(&p);
+        let rms = |cfg: &SolveConfig| {
+            let sol = solve_survey(&scene.input, cfg).unwrap();
+            let m = matches(&sol, &scene.truth);
+            assert_eq!(m.len(), scene.truth.len(), "seed {seed}: {:?}", sol.stats);
+            (m.iter().map(|x| x.2 * x.2).sum::<f64>() / m.len() as f64).sqrt()
+        };
+        let uniform = survey_solve().to_config();
+        let uniform_rms = rms(&uniform);
+        let weighted_rms = rms(&SolveConfig {
+            // The scene's good detections score 0.9: σ × e for the poor ones (weight ÷ 7.4).
+            score_sigma: (10.0, 0.9),
+            ..uniform
+        });
+        println!(
+            "seed {seed}: spacer RMS uniform {uniform_rms:.4} m, score-weighted {weighted_rms:.4} m"
+        );
+        assert!(
+            weighted_rms < 0.75 * uniform_rms,
+            "seed {seed}: {weighted_rms} vs {uniform_rms}"
+        );
     }
 }
 

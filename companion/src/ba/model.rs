@@ -11,6 +11,9 @@ pub struct Observation {
     pub point: usize,
     /// Measured image position (the model's units, e.g. pixels).
     pub observed: Vector2<f64>,
+    /// This measurement's 1σ relative to the model's (1 for equal weights): the models divide the residual
+    /// by it, so an observation with `sigma_scale` 2 weighs a quarter.
+    pub sigma_scale: f64,
 }
 
 /// Residual and Jacobian blocks of one observation at the current estimate.

@@ -79,7 +79,7 @@ impl BundleModel<9, 0> for SnavelyModel {
         let (_, _, p) = predict(cam, x)?;
         let r2 = p.norm_squared();
         let d = 1.0 + r2 * (cam.k1 + cam.k2 * r2);
-        let r = cam.f * d * p - obs.observed;
+        let r = (cam.f * d * p - obs.observed) / obs.sigma_scale;
         r.iter().all(|v| v.is_finite()).then_some(r)
     }
 
@@ -116,10 +116,11 @@ impl BundleModel<9, 0> for SnavelyModel {
             .chain(d_camera.iter())
             .chain(d_point.iter())
             .all(|v| v.is_finite());
+        let w = 1.0 / obs.sigma_scale;
         ok.then_some(Linearization {
-            residual,
-            d_camera,
-            d_point,
+            residual: residual * w,
+            d_camera: d_camera * w,
+            d_point: d_point * w,
             d_global: SMatrix::zeros(),
         })
     }
@@ -150,6 +151,8 @@ mod tests {
             camera: 0,
             point: 0,
             observed: Vector2::new(3.0, -2.0),
+            // Not 1, so the finite differences check the weighting too.
+            sigma_scale: 1.7,
         };
         let m = SnavelyModel;
         let l = m.linearize(&obs, &cam, &(), &x).unwrap();

@@ -579,6 +579,12 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
                 index,
             });
         }
+        if !(o.sigma_scale.is_finite() && o.sigma_scale > 0.0) {
+            return Err(BaError::NonFinite {
+                what: "observation sigma_scale (must be positive)",
+                index,
+            });
+        }
     }
     if let Some(index) = state
         .points

@@ -251,7 +251,7 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         x: &Vector3<f64>,
     ) -> Option<Vector2<f64>> {
         let pr = self.predict(obs.camera, cam, g, x)?;
-        Some((pr.pixel - obs.observed) / self.sigma_px)
+        Some((pr.pixel - obs.observed) / (self.sigma_px * obs.sigma_scale))
     }
 
     fn linearize(
@@ -262,7 +262,7 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         x: &Vector3<f64>,
     ) -> Option<Linearization<6, GLOBAL_DIM>> {
         let pr = self.predict(obs.camera, cam, g, x)?;
-        let w = 1.0 / self.sigma_px;
+        let w = 1.0 / (self.sigma_px * obs.sigma_scale);
         let base = g.camera(&self.camera);
         let jd: Matrix2<f64> = base.distort_jacobian(pr.d);
         let p = pr.p;
@@ -444,6 +444,7 @@ mod tests {
             camera: 0,
             point: 0,
             observed: Vector2::new(2500.0, 700.0),
+            sigma_scale: 1.0,
         };
         (model, cam, g, x, obs)
     }
@@ -583,6 +584,22 @@ mod tests {
                 "bias {a}"
             );
         }
+    }
+
+    #[test]
+    fn sigma_scale_divides_the_residual_and_every_jacobian_block() {
+        let (m, cam, g, x, obs) = setup();
+        let one = m.linearize(&obs, &cam, &g, &x).unwrap();
+        let half = Observation {
+            sigma_scale: 2.0,
+            ..obs
+        };
+        let l = m.linearize(&half, &cam, &g, &x).unwrap();
+        assert!((l.residual * 2.0 - one.residual).norm() < 1e-12);
+        assert!((m.residual(&half, &cam, &g, &x).unwrap() - l.residual).norm() < 1e-12);
+        assert!((l.d_camera * 2.0 - one.d_camera).norm() < 1e-9);
+        assert!((l.d_point * 2.0 - one.d_point).norm() < 1e-9);
+        assert!((l.d_global * 2.0 - one.d_global).norm() < 1e-9);
     }
 
     #[test]

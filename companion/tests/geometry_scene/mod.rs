@@ -63,6 +63,11 @@ pub struct SceneParams {
     /// False detections per frame lying on a conductor (random points of a phase's curve, projected): the
     /// segmenter's typical false positive, which epipolar gating along the line cannot reject.
     pub conductor_false_per_frame: f64,
+    /// Share of the true detections that are poor, as the segmenter's low-score ones are: scored
+    /// `poor_score` and `poor_sigma_px` off instead of `sigma_px`.
+    pub poor_share: f64,
+    pub poor_score: f64,
+    pub poor_sigma_px: f64,
     pub seed: u64,
 }
 
@@ -92,6 +97,9 @@ impl SceneParams {
             attitude_bias_drift_rad_s: Vector3::zeros(),
             false_per_frame: 0.3,
             conductor_false_per_frame: 0.0,
+            poor_share: 0.0,
+            poor_score: 0.75,
+            poor_sigma_px: 4.0,
             seed: 7,
         }
     }
@@ -186,11 +194,14 @@ pub fn generate(p: &SceneParams) -> Scene {
                     .pinhole(&pc)
                     .is_some_and(|ideal| camera.contains(ideal));
                 if let Some(px) = camera.project(&pc).filter(|_| in_view) {
-                    let noisy = px + Vector2::new(rng.normal(), rng.normal()) * p.sigma_px;
+                    // No draw when off, so the scenes without poor detections keep their random streams.
+                    let poor = p.poor_share > 0.0 && rng.uniform() < p.poor_share;
+                    let sigma = if poor { p.poor_sigma_px } else { p.sigma_px };
+                    let noisy = px + Vector2::new(rng.normal(), rng.normal()) * sigma;
                     if camera.contains(noisy) {
                         detections.push(Detection {
                             centroid_px: noisy,
-                            score: 0.9,
+                            score: if poor { p.poor_score } else { 0.9 },
                             area_px: 400,
                             flags: detection_flags::CONDUCTOR_SUPPORT,
                         });
