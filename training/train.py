@@ -236,6 +236,8 @@ def main():
     ap.add_argument("--export-only", action="store_true",
                     help="no training: export, quantize, evaluate the --resume weights "
                          "(training record from DATA/training.json)")
+    ap.add_argument("--channels", type=lambda v: [int(c) for c in v.split(",")], default=[32, 48, 64],
+                    help="widths at 1/4, 1/8 and 1/16 resolution, e.g. 40,80,128")
     ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-textures", action="store_true",
@@ -272,11 +274,11 @@ def main():
     log(f"data: {src}, train {len(train_set['images'])}, test {len(test_set['images'])} "
         f"({time.time() - t_start:.0f} s)")
 
-    model = SagSeg()
+    model = SagSeg(*args.channels)
     if args.resume:
         model.load_state_dict(torch.load(args.resume))
         log(f"resumed from {args.resume}")
-    info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model))
+    info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model), channels=args.channels)
     log(f"model: {info}")
     if args.total_minutes:
         args.minutes = args.total_minutes - (time.time() - t_start) / 60 - POST_MINUTES
