@@ -228,27 +228,24 @@ impl GroundSettings {
 
     fn validate(&self) -> Result<(), ConfigError> {
         let s = &self.service;
-        if s.batch_max_messages == 0 {
-            return Err(ConfigError::Invalid {
-                key: "service.batch_max_messages",
-                reason: "must be at least 1".into(),
-            });
-        }
-        if !(s.solve_interval_s.is_finite() && s.solve_interval_s >= 0.0) {
-            return Err(ConfigError::Invalid {
-                key: "service.solve_interval_s",
-                reason: format!(
+        require(
+            s.batch_max_messages > 0,
+            "service.batch_max_messages",
+            || "must be at least 1".into(),
+        )?;
+        require(
+            s.solve_interval_s.is_finite() && s.solve_interval_s >= 0.0,
+            "service.solve_interval_s",
+            || {
+                format!(
                     "{} is not a non-negative number of seconds",
                     s.solve_interval_s
-                ),
-            });
-        }
-        if s.feedback_tick_ms == 0 {
-            return Err(ConfigError::Invalid {
-                key: "service.feedback_tick_ms",
-                reason: "must be at least 1".into(),
-            });
-        }
+                )
+            },
+        )?;
+        require(s.feedback_tick_ms > 0, "service.feedback_tick_ms", || {
+            "must be at least 1".into()
+        })?;
         let v = &self.solve;
         for (key, value) in [
             ("solve.sigma_centroid_px", v.sigma_centroid_px),
@@ -257,44 +254,55 @@ impl GroundSettings {
             ("solve.sigma_attitude_bias_deg", v.sigma_attitude_bias_deg),
             ("solve.attitude_bias_tau_s", v.attitude_bias_tau_s),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(ConfigError::Invalid {
-                    key,
-                    reason: format!("{value} is not a positive number"),
-                });
-            }
+            require(value.is_finite() && value > 0.0, key, || {
+                format!("{value} is not a positive number")
+            })?;
         }
-        if !(v.score_sigma_gain.is_finite() && v.score_sigma_gain >= 0.0) {
-            return Err(ConfigError::Invalid {
-                key: "solve.score_sigma_gain",
-                reason: format!(
-                    "{} is not a non-negative gain (0 turns the weighting off)",
-                    v.score_sigma_gain
-                ),
-            });
-        }
-        if !v.score_sigma_full.is_finite() {
-            return Err(ConfigError::Invalid {
-                key: "solve.score_sigma_full",
-                reason: format!("{} is not a score", v.score_sigma_full),
-            });
-        }
-        if !(v.tower_clearance_m.is_finite() && v.tower_clearance_m >= 0.0) {
-            return Err(ConfigError::Invalid {
-                key: "solve.tower_clearance_m",
-                reason: format!("{} is not a non-negative distance", v.tower_clearance_m),
-            });
-        }
-        if !(v.attitude_bias_knot_s.is_finite() && v.attitude_bias_knot_s >= 0.0) {
-            return Err(ConfigError::Invalid {
-                key: "solve.attitude_bias_knot_s",
-                reason: format!(
-                    "{} is not a non-negative number of seconds (0 turns the bias off)",
-                    v.attitude_bias_knot_s
-                ),
-            });
-        }
+        let gain = v.score_sigma_gain;
+        require(
+            gain.is_finite() && gain >= 0.0,
+            "solve.score_sigma_gain",
+            || format!("{gain} is not a non-negative gain (0 turns the weighting off)"),
+        )?;
+        require(
+            v.score_sigma_full.is_finite(),
+            "solve.score_sigma_full",
+            || format!("{} is not a score", v.score_sigma_full),
+        )?;
+        let clearance = v.tower_clearance_m;
+        require(
+            clearance.is_finite() && clearance >= 0.0,
+            "solve.tower_clearance_m",
+            || format!("{clearance} is not a non-negative distance"),
+        )?;
+        let ledger = self.span.ledger_sigma_m;
+        require(
+            ledger.is_finite() && ledger > 0.0,
+            "span.ledger_sigma_m",
+            || format!("{ledger} is not a positive number of metres"),
+        )?;
+        let knot = v.attitude_bias_knot_s;
+        require(
+            knot.is_finite() && knot >= 0.0,
+            "solve.attitude_bias_knot_s",
+            || format!("{knot} is not a non-negative number of seconds (0 turns the bias off)"),
+        )
+    }
+}
+
+/// `Ok` when `ok`, else the invalid-setting error for `key` with the reason `reason` gives.
+fn require(
+    ok: bool,
+    key: &'static str,
+    reason: impl FnOnce() -> String,
+) -> Result<(), ConfigError> {
+    if ok {
         Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            key,
+            reason: reason(),
+        })
     }
 }
 
@@ -316,5 +324,27 @@ mod tests {
         assert!(GroundSettings::from_toml("[service]\nbatch_max_messages = 0\n").is_err());
         assert!(GroundSettings::from_toml("[service]\nno_such_key = 1\n").is_err());
         assert!(GroundSettings::from_toml("[solve]\nsigma_centroid_px = -1.0\n").is_err());
+    }
+
+    #[test]
+    fn every_checked_value_names_its_key_when_refused() {
+        for (text, key) in [
+            ("[service]\nsolve_interval_s = -1.0", "service.solve_interval_s"),
+            ("[service]\nfeedback_tick_ms = 0", "service.feedback_tick_ms"),
+            ("[solve]\nmax_reprojection_px = 0.0", "solve.max_reprojection_px"),
+            ("[solve]\nsigma_boresight_deg = nan", "solve.sigma_boresight_deg"),
+            ("[solve]\nscore_sigma_gain = -1.0", "solve.score_sigma_gain"),
+            ("[solve]\nscore_sigma_full = inf", "solve.score_sigma_full"),
+            ("[solve]\ntower_clearance_m = -2.0", "solve.tower_clearance_m"),
+            ("[solve]\nattitude_bias_knot_s = -60.0", "solve.attitude_bias_knot_s"),
+            ("[span]\nledger_sigma_m = 0.0", "span.ledger_sigma_m"),
+        ] {
+            match GroundSettings::from_toml(text) {
+                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+        let s = GroundSettings::from_toml("[span]\nledger_sigma_m = 0.2\n").unwrap();
+        assert_eq!(s.span.ledger_sigma_m, 0.2);
     }
 }

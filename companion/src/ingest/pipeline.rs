@@ -15,9 +15,6 @@ use crate::solve::{SolveConfig, SpacerEstimate, SurveyInput, solve_survey};
 use crate::span::{AttachHeight, Attachments, GroundModel, SpanConfig, SpanPoint, fit_span};
 use crate::store::{KeyframeRecord, SessionRecord, SpanRecord};
 
-/// 1σ assumed for a ledger attachment height, metres.
-pub const LEDGER_ATTACH_SIGMA_M: f64 = 0.05;
-
 /// Reference sags (span from 1, phase name) → metres, e.g. from the sim's `truth.json`.
 pub type ReferenceSags = BTreeMap<(u32, String), f64>;
 
@@ -110,7 +107,7 @@ impl PipelineSolver {
                 .find(|(name, _)| *name == phase_name)
                 .map(|(_, h)| AttachHeight {
                     up_m: t.ground_m.z + h,
-                    sigma_m: LEDGER_ATTACH_SIGMA_M,
+                    sigma_m: self.span.ledger_sigma_m,
                 })
         };
         let attachments = Attachments {

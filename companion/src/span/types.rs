@@ -63,6 +63,9 @@ pub struct SpanConfig {
     pub max_lm_iterations: usize,
     /// Floor on any point's 1σ (m), so a zero or tiny covariance cannot dominate the fit.
     pub min_sigma_m: f64,
+    /// 1σ of a ledger attachment height, metres: how far the curve may pass from the tower ledger's
+    /// attachment points (design data, ground height plus attachment height above it).
+    pub ledger_sigma_m: f64,
     /// Samples along the span for clearance and profiles.
     pub profile_samples: usize,
     /// Temperature correction; `None` = not requested.
@@ -80,6 +83,7 @@ impl Default for SpanConfig {
             max_irls_iterations: 30,
             max_lm_iterations: 100,
             min_sigma_m: 0.005,
+            ledger_sigma_m: 0.05,
             profile_samples: 201,
             thermal: None,
         }
