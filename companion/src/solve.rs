@@ -123,8 +123,9 @@ pub struct SolveConfig {
     pub loss: LossKind,
     /// Detections with a lower score are ignored.
     pub min_score: f64,
-    /// Score weighting: a detection's centroid σ is `sigma_centroid_px · exp(gain · (full − score))`, at least
-    /// `sigma_centroid_px`, with (`gain`, `full`) = this; gain 0 weighs every kept detection the same. The
+    /// Score weighting: a detection's centroid σ is `sigma_centroid_px · exp(gain · share · (full − score))`, at
+    /// least `sigma_centroid_px`, with (`gain`, `full`) = this and `share` its keyframe's
+    /// [`centroid_share_of_ray`]; gain 0 weighs every kept detection the same. The
     /// segmenter's centroid error grows steeply as its score falls (held-out tiles, median: 1.1 px at ≥ 0.9,
     /// 1.9 px at 0.8–0.9, 3.6 px at 0.7–0.8, 5.6 px below), so a soft weight keeps the views a hard cut
     /// would drop without letting them pull like the sharp ones.
@@ -533,9 +534,29 @@ pub fn adjustment_model<'a>(
     (model, cameras)
 }
 
-/// The centroid σ of a detection with this score, relative to `sigma_centroid_px` ([`SolveConfig::score_sigma`]).
-pub fn score_sigma_scale(score: f64, (gain, full): (f64, f64)) -> f64 {
-    (gain * (full - score)).exp().clamp(1.0, 1e3)
+/// The centroid σ of a detection with this score, relative to `sigma_centroid_px` ([`SolveConfig::score_sigma`]),
+/// on a keyframe where the centroid makes up `centroid_share` of the ray's variance
+/// ([`centroid_share_of_ray`]): the gain is scaled by that share.
+pub fn score_sigma_scale(score: f64, (gain, full): (f64, f64), centroid_share: f64) -> f64 {
+    (gain * centroid_share.clamp(0.0, 1.0) * (full - score))
+        .exp()
+        .clamp(1.0, 1e3)
+}
+
+/// The centroid's share of a view's ray variance: `σc² / (σc² + (f · σatt)²)`, with `σatt` the RMS of the
+/// keyframe's reported attitude σ over the three axes. Where the attitude noise dwarfs the centroid's (an IMU of
+/// 0.7° is ≈ 17 px at f = 1334 px, share 0.004), how sharp a detection is hardly changes its ray, and a
+/// keyframe's few views must average the pose noise out, so the score weighting fades; at 0.055° (1.3 px)
+/// the share is 0.38.
+pub fn centroid_share_of_ray(
+    sigma_centroid_px: f64,
+    f_px: f64,
+    sigma_attitude_rad: &Vector3<f64>,
+) -> f64 {
+    let att_px = f_px * (sigma_attitude_rad.norm_squared() / 3.0).sqrt();
+    let c2 = sigma_centroid_px * sigma_centroid_px;
+    let share = c2 / (c2 + att_px * att_px);
+    if share.is_finite() { share } else { 1.0 }
 }
 
 /// One association → triangulation → adjustment round on `frames` (poses possibly corrected), starting the
@@ -648,12 +669,15 @@ fn solve_round(
     let mut obs_member = Vec::new();
     for (p, (_, members, _)) in tracks.iter().enumerate() {
         for &(f, d) in members {
-            let score = input.keyframes[order[f]].detections[det_index[f][d]].score;
+            let kf = &input.keyframes[order[f]];
+            let score = kf.detections[det_index[f][d]].score;
+            let share =
+                centroid_share_of_ray(cfg.sigma_centroid_px, camera.f_px, &kf.sigma_attitude_rad);
             observations.push(Observation {
                 camera: cam_of_frame[&f],
                 point: p,
                 observed: frames[f].detections[d],
-                sigma_scale: score_sigma_scale(score, cfg.score_sigma),
+                sigma_scale: score_sigma_scale(score, cfg.score_sigma, share),
             });
             obs_member.push((f, d));
         }
@@ -993,19 +1017,43 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
 
 #[cfg(test)]
 mod tests {
-    use super::score_sigma_scale;
+    use super::{centroid_share_of_ray, score_sigma_scale};
+    use nalgebra::Vector3;
 
     #[test]
     fn score_sigma_grows_as_the_score_falls_and_never_shrinks() {
         // Off: every detection weighs the same.
-        assert_eq!(score_sigma_scale(0.4, (0.0, 0.95)), 1.0);
+        assert_eq!(score_sigma_scale(0.4, (0.0, 0.95), 1.0), 1.0);
         // At or above the full score: the nominal σ, never less.
-        assert_eq!(score_sigma_scale(0.95, (10.0, 0.95)), 1.0);
-        assert_eq!(score_sigma_scale(1.0, (10.0, 0.95)), 1.0);
-        // Below: exp(gain · shortfall).
-        assert!((score_sigma_scale(0.85, (10.0, 0.95)) - 1f64.exp()).abs() < 1e-12);
-        assert!(score_sigma_scale(0.75, (10.0, 0.95)) > score_sigma_scale(0.85, (10.0, 0.95)));
+        assert_eq!(score_sigma_scale(0.95, (10.0, 0.95), 1.0), 1.0);
+        assert_eq!(score_sigma_scale(1.0, (10.0, 0.95), 1.0), 1.0);
+        // Below: exp(gain · share · shortfall).
+        assert!((score_sigma_scale(0.85, (10.0, 0.95), 1.0) - 1f64.exp()).abs() < 1e-12);
+        assert!((score_sigma_scale(0.85, (20.0, 0.95), 0.5) - 1f64.exp()).abs() < 1e-12);
+        assert!(
+            score_sigma_scale(0.75, (10.0, 0.95), 1.0) > score_sigma_scale(0.85, (10.0, 0.95), 1.0)
+        );
+        // No share, no weighting.
+        assert_eq!(score_sigma_scale(0.5, (10.0, 0.95), 0.0), 1.0);
         // Bounded, so a zero score cannot make the weight vanish into a singular system.
-        assert_eq!(score_sigma_scale(0.0, (1e3, 0.95)), 1e3);
+        assert_eq!(score_sigma_scale(0.0, (1e3, 0.95), 1.0), 1e3);
+    }
+
+    #[test]
+    fn the_centroid_share_falls_as_the_attitude_noise_grows() {
+        let f = 1334.0;
+        let share = |deg: f64| centroid_share_of_ray(1.0, f, &Vector3::repeat(deg.to_radians()));
+        // Exact attitude: the centroid is the whole ray error.
+        assert_eq!(share(0.0), 1.0);
+        // f · σ = σc: half.
+        assert!((share((1.0 / f).to_degrees()) - 0.5).abs() < 1e-12);
+        // The paper scenario's IMU (0.055°, ≈ 1.28 px) and the harsh one's (0.71°, ≈ 16.6 px).
+        assert!((share(0.0548) - 0.38).abs() < 0.01, "{}", share(0.0548));
+        assert!(share(0.714) < 0.004);
+        // A non-finite σ counts as no information about the attitude noise: weighting as configured.
+        assert_eq!(
+            centroid_share_of_ray(1.0, f, &Vector3::repeat(f64::NAN)),
+            1.0
+        );
     }
 }

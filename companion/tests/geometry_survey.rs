@@ -10,7 +10,9 @@ use nalgebra::Vector3;
 use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML, SolveSettings};
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
-use sagscope_companion::solve::{SolveConfig, SolveError, SurveySolution, solve_survey};
+use sagscope_companion::solve::{
+    SolveConfig, SolveError, SurveySolution, centroid_share_of_ray, solve_survey,
+};
 use sagscope_companion::triangulate::{TriangulationGates, View, triangulate};
 
 /// Nearest truth for each estimate: (estimate index, truth index, distance).
@@ -341,9 +343,17 @@ fn score_weighting_discounts_poor_detections() {
         };
         let uniform = survey_solve().to_config();
         let uniform_rms = rms(&uniform);
+        // The scene's good detections score 0.9: σ × e^1.5 ≈ 4.5 for the poor ones (weight ÷ 20), with the
+        // centroid's share of these keyframes' ray variance (0.055° of attitude σ) divided out of the gain.
+        let k = &scene.input.keyframes[0];
+        let share = centroid_share_of_ray(
+            uniform.sigma_centroid_px,
+            scene.input.camera.f_px,
+            &k.sigma_attitude_rad,
+        );
+        assert!(share > 0.05 && share < 0.9, "{share}");
         let weighted_rms = rms(&SolveConfig {
-            // The scene's good detections score 0.9: σ × e for the poor ones (weight ÷ 7.4).
-            score_sigma: (10.0, 0.9),
+            score_sigma: (10.0 / share, 0.9),
             ..uniform
         });
         println!(
@@ -387,11 +397,15 @@ fn span_up_errors(
 }
 
 /// The survey's solve settings ([`SURVEY_GROUND_TOML`]: boresight refined under a 0.03° prior) without its
-/// `min_score = 0.8` score cut: the clutter of these scenes is scored 0.6, and it is here to test the solve
-/// with false detections in it.
+/// score cut and score weighting: the clutter of these scenes is scored 0.6, and it is here to test the solve
+/// with false detections in it; the scenes' scores are labels, not the segmenter's (the weighting has its own
+/// test, `score_weighting_discounts_poor_detections`).
 fn survey_solve() -> SolveSettings {
     let mut solve = GroundSettings::from_toml(SURVEY_GROUND_TOML).unwrap().solve;
-    solve.min_score = SolveSettings::default().min_score;
+    let defaults = SolveSettings::default();
+    solve.min_score = defaults.min_score;
+    solve.score_sigma_gain = defaults.score_sigma_gain;
+    solve.score_sigma_full = defaults.score_sigma_full;
     solve
 }
 
