@@ -205,11 +205,11 @@ impl SolveSettings {
 /// Replayed on session 7's recordings (half resolution, `bench-accuracy --seeds 1,2,3,4,5 --set
 /// camera.scale=0.5`, then `sagscope-ground replay` of each database), worst span |error| (mean |error|):
 ///
-/// | ground | paper seeds 1–5 | inclined 4, 5 | harsh 1–5 |
+/// | ground | paper seeds 1–5 | inclined 1–5 | harsh 1–5 |
 /// | --- | --- | --- | --- |
-/// | cut 0.8, unweighted (session 5) | 0.68 0.72 0.90 1.05 0.44 % (0.031 0.032 0.041 0.052 0.034 m) | 0.67 0.61 % | 0.62 3.00 0.91 4.92 2.50 % |
-/// | cut 0.7, gain 50 × share | 0.59 0.39 0.62 0.45 0.48 % (0.019 0.019 0.029 0.026 0.029 m) | 0.56 0.46 % | 2.19 3.23 1.34 6.85 3.67 % |
-/// | **cut 0.8, gain 50 × share** | **0.59 0.43 0.79 0.48 0.45 % (0.020 0.022 0.031 0.026 0.027 m)** | 0.59 0.55 % | 0.63 3.01 0.90 4.93 2.51 % |
+/// | cut 0.8, unweighted (session 5) | 0.68 0.72 0.90 1.05 0.44 % (0.031 0.032 0.041 0.052 0.034 m) | 0.45 0.82 0.58 0.67 0.61 % | 0.62 3.00 0.91 4.92 2.50 % |
+/// | cut 0.7, gain 50 × share | 0.59 0.39 0.62 0.45 0.48 % (0.019 0.019 0.029 0.026 0.029 m) | 0.28 0.47 0.44 0.56 0.46 % | 2.19 3.23 1.34 6.85 3.67 % |
+/// | **cut 0.8, gain 50 × share** | **0.59 0.43 0.79 0.48 0.45 % (0.020 0.022 0.031 0.026 0.027 m)** | **0.28 0.45 0.45 0.59 0.55 %** | 0.63 3.01 0.90 4.93 2.51 % |
 ///
 /// Chosen on the runs it is reported on; harsh stays what the cut makes it, and its misses (seeds 2, 4, 5) are
 /// not the weighting's.
