@@ -15,7 +15,8 @@
 //! sigma_centroid_px = 1.0
 //! huber_px = 3.0           # robust loss scale; cauchy_px instead selects Cauchy
 //! min_score = 0.3
-//! score_sigma_gain = 0.0     # > 0: centroid σ × exp(gain · (score_sigma_full − score)), at least 1×
+//! score_sigma_gain = 0.0     # > 0: centroid σ × exp(gain · share · (score_sigma_full − score)), at least 1×;
+//!                            # share = the centroid's part of the ray variance (crate::solve::centroid_share_of_ray)
 //! score_sigma_full = 0.95
 //! max_iterations = 50
 //! refine_boresight = true
@@ -27,6 +28,7 @@
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
+//! ledger_sigma_m = 0.05     # 1σ of a ledger attachment height
 //! ```
 
 use std::path::Path;
