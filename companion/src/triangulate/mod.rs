@@ -341,6 +341,55 @@ mod tests {
         assert!(t.covariance_m2.diagonal().iter().all(|v| *v > 0.0));
     }
 
+    /// Why the harsh scenario's IMU bias (README, "Most of harsh's error …") cannot be solved for from
+    /// spacer rays: turn every view of a forward-looking track by the same pitch and the point moves by
+    /// decimetres, while what is left in the rays is a small share of the turn — far below the per-view
+    /// attitude noise that comes with such a bias. 12 views at 40 … 15 m horizontal range, 0.5°: the point
+    /// moves 0.43 m up and 0.08–0.26 m along; 1.2–1.7 px stay in the rays of a 23 px turn (5–7 %).
+    #[test]
+    fn a_common_pitch_bias_moves_the_point_and_hides_from_the_rays() {
+        let camera = CameraModel::phantom4rtk();
+        let (s, c) = 35f64.to_radians().sin_cos();
+        // Heading +x (east), pitched 35° down: camera x right (−y), z forward, y = z × x (down).
+        let (cx, cz) = (Vector3::new(0.0, -1.0, 0.0), Vector3::new(c, 0.0, -s));
+        let look = UnitQuaternion::from_matrix(&Matrix3::from_columns(&[cx, cz.cross(&cx), cz]));
+        let spacer = Vector3::new(0.0, 1.5, 0.0);
+        let bias_rad = 0.5f64.to_radians();
+        let pitch = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), bias_rad);
+        let gates = TriangulationGates {
+            max_reprojection_px: 1e3,
+            ..TriangulationGates::default()
+        };
+        for height_m in [13.0, 20.0] {
+            let views: Vec<View> = (0..12)
+                .map(|i| {
+                    let truth = Pose {
+                        world_from_camera: look,
+                        centre_m: Vector3::new(-40.0 + i as f64 * 25.0 / 11.0, 0.0, height_m),
+                    };
+                    let observed_px = camera.project(&truth.to_camera(&spacer)).unwrap();
+                    let reported = Pose {
+                        world_from_camera: look * pitch,
+                        ..truth
+                    };
+                    View {
+                        pose: reported,
+                        observed_px,
+                    }
+                })
+                .collect();
+            let t = triangulate(&camera, &views, &gates).unwrap();
+            let shift = t.position_m - spacer;
+            let turn_px = bias_rad * camera.f_px;
+            assert!(shift.z.abs() > 0.3, "H {height_m}: shift {shift:?}");
+            assert!(
+                t.rms_px < 0.1 * turn_px,
+                "H {height_m}: {} px left of a {turn_px} px turn",
+                t.rms_px
+            );
+        }
+    }
+
     #[test]
     fn degenerate_input_is_a_typed_error() {
         let camera = CameraModel::phantom4rtk();
