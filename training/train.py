@@ -238,6 +238,8 @@ def main():
                          "(training record from DATA/training.json)")
     ap.add_argument("--channels", type=lambda v: [int(c) for c in v.split(",")], default=[32, 48, 64],
                     help="widths at 1/4, 1/8 and 1/16 resolution, e.g. 40,80,128")
+    ap.add_argument("--half-res", type=int, default=0, metavar="C2",
+                    help="width of the 1/2-resolution stem branch and head (0: patchify stem, head at 1/4)")
     ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-textures", action="store_true",
@@ -274,11 +276,12 @@ def main():
     log(f"data: {src}, train {len(train_set['images'])}, test {len(test_set['images'])} "
         f"({time.time() - t_start:.0f} s)")
 
-    model = SagSeg(*args.channels)
+    model = SagSeg(*args.channels, c2=args.half_res)
     if args.resume:
         model.load_state_dict(torch.load(args.resume))
         log(f"resumed from {args.resume}")
-    info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model), channels=args.channels)
+    info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model), channels=args.channels,
+                half_res=args.half_res)
     log(f"model: {info}")
     if args.total_minutes:
         args.minutes = args.total_minutes - (time.time() - t_start) / 60 - POST_MINUTES

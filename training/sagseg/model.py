@@ -82,9 +82,21 @@ class Up(nn.Module):
 
 
 class SagSeg(nn.Module):
-    def __init__(self, c4: int = 32, c8: int = 48, c16: int = 64):
+    """`c2 = 0`: the patchify stem (4×4, stride 4) and a head at 1/4 resolution that predicts a 2×2
+    block of logits per cell. `c2 > 0`: a 1/2-resolution branch — a 2×2 stride-2 stem to `c2`
+    channels and one block, a 2×2 stride-2 conv down to 1/4, and the decoder goes one level further
+    up (1/4 → 1/2, added to the branch) with its head block and a plain 1×1 head at 1/2 resolution:
+    features that see single 2-px cells, for thin far spacers and their centroids."""
+
+    def __init__(self, c4: int = 32, c8: int = 48, c16: int = 64, c2: int = 0):
         super().__init__()
-        self.stem = ConvBN(3, c4, 4, stride=4)
+        self.c2 = c2
+        if c2:
+            self.stem2 = ConvBN(3, c2, 2, stride=2)
+            self.b2 = DwBlock(c2)
+            self.stem = ConvBN(c2, c4, 2, stride=2)
+        else:
+            self.stem = ConvBN(3, c4, 4, stride=4)
         self.b4 = nn.Sequential(DwBlock(c4), DwBlock(c4))
         self.down8 = ConvBN(c4, c8, 2, stride=2)
         self.b8 = nn.Sequential(DwBlock(c8), DwBlock(c8, dilation=2))
@@ -92,15 +104,26 @@ class SagSeg(nn.Module):
         self.b16 = nn.Sequential(DwBlock(c16), DwBlock(c16, dilation=2), DwBlock(c16, dilation=4))
         self.up16 = Up(c16, c8)
         self.up8 = Up(c8, c4)
-        self.head_blk = DwBlock(c4)
-        self.head = nn.Conv2d(c4, NUM_CLASSES * OUTPUT_STRIDE * OUTPUT_STRIDE, 1)
+        if c2:
+            self.up4 = Up(c4, c2)
+            self.head_blk = DwBlock(c2)
+            self.head = nn.Conv2d(c2, NUM_CLASSES, 1)
+        else:
+            self.head_blk = DwBlock(c4)
+            self.head = nn.Conv2d(c4, NUM_CLASSES * OUTPUT_STRIDE * OUTPUT_STRIDE, 1)
 
     def forward(self, x):
-        s4 = self.b4(F.relu(self.stem(x)))
+        if self.c2:
+            s2 = self.b2(F.relu(self.stem2(x)))
+            s4 = self.b4(F.relu(self.stem(s2)))
+        else:
+            s4 = self.b4(F.relu(self.stem(x)))
         s8 = self.b8(F.relu(self.down8(s4)))
         s16 = self.b16(F.relu(self.down16(s8)))
         u8 = s8 + self.up16(s16)
         u4 = s4 + self.up8(u8)
+        if self.c2:
+            return self.head(self.head_blk(s2 + self.up4(u4)))
         return F.pixel_shuffle(self.head(self.head_blk(u4)), OUTPUT_STRIDE)
 
 
