@@ -114,6 +114,26 @@ fn smoke_survey_with_loss_and_a_ground_restart() {
             acc.mean_abs_error_m
         );
     }
+    // The onboard's side must be the same in both runs for the sags to be: the frames, their poses (the
+    // telemetry crosses loopback UDP, which can drop datagrams on a starved reader) and the detections.
+    // A difference here is a timing effect of the machine, not of the restart.
+    let (ra, rb) = (
+        plain.onboard_report.as_ref().unwrap(),
+        restarted.onboard_report.as_ref().unwrap(),
+    );
+    for key in [
+        "frames",
+        "keyframes_posed",
+        "poseless",
+        "detections",
+        "telemetry_samples",
+    ] {
+        assert!(ra[key].is_u64(), "the onboard REPORT has no {key}: {ra}");
+        assert_eq!(
+            ra[key], rb[key],
+            "onboard {key} differs between the runs (not the restart): {ra} vs {rb}"
+        );
+    }
     // The restart changes nothing: same keyframes stored, same solution.
     assert_eq!(plain.spans.len(), restarted.spans.len());
     for (a, b) in plain.spans.iter().zip(&restarted.spans) {

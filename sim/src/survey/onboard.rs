@@ -96,6 +96,9 @@ pub fn main_with(args: &OnboardArgs) -> Result<()> {
         "frames": c.frames,
         "keyframes": c.keyframes,
         "keyframes_posed": c.keyframes_posed,
+        "poseless": c.poseless_timeout + c.poseless_no_samples + c.poseless_gap + c.poseless_fix
+            + c.poseless_other,
+        "telemetry_samples": report.telemetry.samples,
         "detections": c.detections,
         "detections_over_limit": c.detections_over_limit,
         "detect_ns": c.detect_ns,
