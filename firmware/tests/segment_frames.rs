@@ -4,15 +4,15 @@
 //! background families never used in training), `frame00.truth.json` the centres of the spacers
 //! that lie wholly inside the frame. The frame goes through the real tiling (256-px tiles, 32 px
 //! overlap, so tile borders fall elsewhere than the mosaic seams) and conductor-guided skipping;
-//! detections are made as onboard: 8-connected spacer components, P(spacer)-weighted centroid,
-//! at least 3 conductor cells within 24 px.
+//! detections are the onboard's own (`SpacerExtractor` on `ExtractConfig::default()`: 8-connected
+//! spacer components, the split of touching instances, P(spacer)-weighted centroid, the
+//! conductor-support filter).
 
 use std::path::{Path, PathBuf};
 
 use sagscope_firmware::frame::RgbFrame;
-use sagscope_firmware::segment::{
-    CLASS_CONDUCTOR, CLASS_SPACER, SegmentationOutput, Segmenter, SegmenterConfig,
-};
+use sagscope_firmware::segment::{SegmentationOutput, Segmenter, SegmenterConfig};
+use sagscope_firmware::spacers::{ExtractConfig, SpacerExtractor};
 
 fn models() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
@@ -24,60 +24,14 @@ fn load_png(path: &Path) -> RgbFrame {
     RgbFrame::new(w, h, img.into_raw()).unwrap()
 }
 
-/// Prob-weighted centroids (input px) of 8-connected spacer components with conductor support.
+/// Centroids (input px) of the detections the onboard keeps: its own extractor on its defaults.
 fn detect(seg: &SegmentationOutput) -> Vec<(f64, f64)> {
-    let (w, h) = (seg.out_width as usize, seg.out_height as usize);
-    let mut seen = vec![false; w * h];
-    let mut out = Vec::new();
-    for start in 0..w * h {
-        if seen[start] || seg.classes[start] != CLASS_SPACER {
-            continue;
-        }
-        seen[start] = true;
-        let mut stack = vec![start];
-        let (mut sw, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0usize);
-        while let Some(k) = stack.pop() {
-            let (c, r) = (k % w, k / w);
-            let wgt = f64::from(seg.spacer_prob[k].max(1));
-            let (x, y) = seg.cell_centre_px(c as u32, r as u32);
-            sw += wgt;
-            sx += wgt * x;
-            sy += wgt * y;
-            n += 1;
-            for dr in -1i64..=1 {
-                for dc in -1i64..=1 {
-                    let (nr, nc) = (r as i64 + dr, c as i64 + dc);
-                    if nr < 0 || nc < 0 || nr >= h as i64 || nc >= w as i64 {
-                        continue;
-                    }
-                    let q = nr as usize * w + nc as usize;
-                    if !seen[q] && seg.classes[q] == CLASS_SPACER {
-                        seen[q] = true;
-                        stack.push(q);
-                    }
-                }
-            }
-        }
-        if n < 3 {
-            continue;
-        }
-        let (cx, cy) = (sx / sw, sy / sw);
-        let mut support = 0;
-        for r in 0..h {
-            for c in 0..w {
-                if seg.classes[r * w + c] == CLASS_CONDUCTOR {
-                    let (x, y) = seg.cell_centre_px(c as u32, r as u32);
-                    if (x - cx).hypot(y - cy) <= 24.0 {
-                        support += 1;
-                    }
-                }
-            }
-        }
-        if support >= 3 {
-            out.push((cx, cy));
-        }
-    }
-    out
+    let (dets, _) = SpacerExtractor::new(ExtractConfig::default())
+        .extract(seg)
+        .expect("a consistent segmentation grid");
+    dets.iter()
+        .map(|d| (d.centroid_px.x, d.centroid_px.y))
+        .collect()
 }
 
 fn truth_json() -> serde_json::Value {
@@ -150,12 +104,15 @@ fn detections_match_ground_truth() {
         out.tiles_skipped
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
-    // measured on this frame (13 spacers): recall 0.615, median error 0.875 px (on the 600-tile
-    // test set: int8 recall 83.7 %, median 1.49 px, see models/README.md). Asserted just below
-    // the measurement, so a regression of the model or of the runtime (tiling, normalisation,
-    // decoding; a broken runtime gives recall near 0) fails.
-    assert!(recall >= 0.6, "recall {recall}");
-    assert!(median <= 1.0, "median centroid error {median} px");
+    // measured on this frame (13 spacers) with the onboard's extractor: recall 0.769 (10 of 13),
+    // median error 1.97 px, 119 detections kept (on the 600-tile test set: int8 recall 83.7 %,
+    // median 1.49 px, see models/README.md). Until session 8 this test had its own simpler detector
+    // (≥ 3 conductor cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted
+    // just below the measurement, so a regression of the model or of the runtime (tiling,
+    // normalisation, decoding, extraction; a broken runtime gives recall near 0) fails.
+    assert!(recall >= 0.75, "recall {recall}");
+    assert!(median <= 2.2, "median centroid error {median} px");
+    assert!(dets.len() <= 140, "{} detections kept", dets.len());
 }
 
 #[test]
