@@ -86,7 +86,8 @@ class SagSeg(nn.Module):
     block of logits per cell. `c2 > 0`: a 1/2-resolution branch — a 2×2 stride-2 stem to `c2`
     channels and one block, a 2×2 stride-2 conv down to 1/4, and the decoder goes one level further
     up (1/4 → 1/2, added to the branch) with its head block and a plain 1×1 head at 1/2 resolution:
-    features that see single 2-px cells, for thin far spacers and their centroids."""
+    features that see single 2-px cells, meant for thin far spacers and their centroids (measured worse
+    on both, session 8: `models/notes.md`)."""
 
     def __init__(self, c4: int = 32, c8: int = 48, c16: int = 64, c2: int = 0):
         super().__init__()
