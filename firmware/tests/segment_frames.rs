@@ -108,9 +108,10 @@ fn detections_match_ground_truth() {
     // median error 1.97 px, 119 detections kept (on the 600-tile test set: int8 recall 83.7 %,
     // median 1.49 px, see models/README.md). Until session 8 this test had its own simpler detector
     // (≥ 3 conductor cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted
-    // just below the measurement (recall: one spacer of slack, 9 of 13: the graph's float parts, the
-    // depthwise convs and adds, may round differently in another CPU's kernels), so a regression of the model or of the runtime (tiling, normalisation,
-    // decoding, extraction; a broken runtime gives recall near 0) fails.
+    // just below the measurement (recall: one spacer of slack, 9 of 13: the graph's float parts,
+    // the depthwise convs and adds, may round differently in another CPU's kernels), so a
+    // regression of the model or of the runtime (tiling, normalisation, decoding, extraction; a
+    // broken runtime gives recall near 0) fails.
     assert!(recall >= 9.0 / 13.0 - 1e-9, "recall {recall}");
     assert!(median <= 2.2, "median centroid error {median} px");
     assert!(dets.len() <= 140, "{} detections kept", dets.len());

@@ -94,11 +94,11 @@ def write_model_card(models_dir: Path, m: dict) -> None:
     if c2:
         stem = (f"- stem: 2×2 convolution, stride 2 (3 → {c2}) and one residual block at 1/2 res, then a 2×2\n"
                 f"  stride-2 convolution ({c2} → {ch[0]}) to 1/4 res (`--half-res {c2}`);\n")
-        head = (f"- head: the decoder goes on to 1/2 res (1×1 conv + DepthToSpace(2), added to the 1/2-res\n"
-                f"  branch), one block there, 1×1 conv → 3 logits at 1/2 res.\n")
+        head = ("- head: the decoder goes on to 1/2 res (1×1 conv + DepthToSpace(2), added to the 1/2-res\n"
+                "  branch), one block there, 1×1 conv → 3 logits at 1/2 res.\n")
     else:
         stem = (f"- stem: 4×4 convolution, stride 4 (3 → {ch[0]}) — \"patchify\", its im2col matrix is the "
-                f"input itself;\n")
+                "input itself;\n")
         head = "- head: one block at 1/4 res, 1×1 conv to 12 channels, DepthToSpace(2) → 3 logits at 1/2 res.\n"
     text = CARD_HEAD.format(
         stem=stem, head=head,
