@@ -12,7 +12,9 @@ use sagscope_protocol::camera::CameraModel;
 use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
 use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
 use crate::ba::survey::{BiasKnots, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
-use crate::ba::{BundleModel, BundleState, Observation, RobustLoss, SolverOptions, solve};
+use crate::ba::{
+    BundleModel, BundleState, Observation, RobustLoss, SolverOptions, prior_responses, solve,
+};
 use crate::geometry::Pose;
 use crate::ledger::LedgerEnu;
 use crate::triangulate::{TriangulationGates, View, triangulate_robust};
@@ -130,6 +132,12 @@ pub struct SolveConfig {
     /// 1.9 px at 0.8–0.9, 3.6 px at 0.7–0.8, 5.6 px below), so a soft weight keeps the views a hard cut
     /// would drop without letting them pull like the sharp ones.
     pub score_sigma: (f64, f64),
+    /// Size term of the centroid σ, pixels per pixel of detection size (√ of the mask area): a detection's
+    /// σ² is `sigma_centroid_px² + (this · √area)²` before the score weighting
+    /// ([`size_sigma_scale`]). The segmenter's centroid error grows with the spacer's apparent size, as its
+    /// masks miss the far ends of large spacers (held-out tiles, score ≥ 0.8, per-axis RMS: ≈ 1 px below
+    /// √area 30 px, 1.65 px at 42, 2.4 px at 68); 0 weighs every size the same.
+    pub sigma_centroid_per_size: f64,
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
     /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
@@ -187,6 +195,15 @@ pub struct SolveConfig {
     pub sigma_attitude_bias_deg: f64,
     /// Correlation time of the attitude bias (first-order Gauss–Markov), seconds.
     pub attitude_bias_tau_s: f64,
+    /// Carry the slowly varying attitude bias (`sigma_attitude_bias_deg` per axis, correlation time
+    /// `attitude_bias_tau_s`) into the spacers' and the sags' σ when it is not modelled (`attitude_bias_knot_s` =
+    /// 0): every spacer gets its first-order shift for a 1σ turn of its views in each window of capture time
+    /// ([`BIAS_WINDOWS_PER_TAU`] to a correlation time; [`crate::triangulate::common_rotation_shifts`]), and the
+    /// span fit treats each window and axis as an error shared by all its spacers, correlated between windows
+    /// as the Gauss–Markov bias is ([`SpacerEstimate::attitude_bias_shifts_m`]).
+    /// A bias that hardly changes while a span is flown moves all of its spacers together, which the rays
+    /// cannot see and the point covariances do not hold.
+    pub attitude_bias_in_sigma: bool,
     /// Largest number of bundle-adjustment iterations.
     pub max_iterations: usize,
 }
@@ -198,6 +215,7 @@ impl Default for SolveConfig {
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
             score_sigma: (0.0, 0.95),
+            sigma_centroid_per_size: 0.0,
             drop_border: false,
             require_conductor_support: true,
             min_ray_angle_deg: 2.0,
@@ -222,6 +240,7 @@ impl Default for SolveConfig {
             attitude_bias_knot_s: 0.0,
             sigma_attitude_bias_deg: 0.05,
             attitude_bias_tau_s: 120.0,
+            attitude_bias_in_sigma: false,
             max_iterations: 50,
         }
     }
@@ -252,6 +271,12 @@ pub struct SpacerEstimate {
     pub reprojection_rms_px: f64,
     /// (keyframe seq, detection index) of every observation used.
     pub observations: Vec<(u32, usize)>,
+    /// The position's first-order shifts under the attitude bias ([`SolveConfig::attitude_bias_in_sigma`]):
+    /// per window of capture time (its index, `floor(t / window)`, the window [`BIAS_WINDOWS_PER_TAU`] to
+    /// `attitude_bias_tau_s`; the bias of windows `i` and `j` correlates by `exp(−|i − j| / BIAS_WINDOWS_PER_TAU)`), the 3×3 matrix whose column
+    /// `a` is the shift, ENU metres, when every view of the window turns by 1σ of the bias about camera axis
+    /// `a`. Empty when the setting is off.
+    pub attitude_bias_shifts_m: Vec<(i64, Matrix3<f64>)>,
 }
 
 /// A refined keyframe pose.
@@ -543,6 +568,93 @@ pub fn score_sigma_scale(score: f64, (gain, full): (f64, f64), centroid_share: f
         .clamp(1.0, 1e3)
 }
 
+/// Windows of the attitude bias per correlation time ([`SolveConfig::attitude_bias_in_sigma`]): fine enough that
+/// the bias barely changes within one, so that the windows' correlation `exp(−|i − j| / this)` stands for the
+/// Gauss–Markov process.
+pub const BIAS_WINDOWS_PER_TAU: f64 = 8.0;
+
+/// Per point, the first-order shifts of its adjusted position under a 1σ attitude bias shared by the cameras of
+/// each bias window ([`SolveConfig::attitude_bias_in_sigma`]): the window's camera priors are turned by
+/// `sigma_attitude_bias_deg` about each camera axis in turn and the adjustment's linear response taken
+/// ([`crate::ba::prior_responses`]: pose priors, boresight and every other track included). Empty lists when
+/// the setting is off or the bias is modelled by knots; shifts under 0.1 mm are left out.
+fn bias_shifts_per_point(
+    cfg: &SolveConfig,
+    model: &SurveyModel,
+    state: &BundleState<SurveyCamera, SurveyGlobal>,
+    observations: &[Observation],
+    opts: &SolverOptions,
+    time_s: impl Fn(usize) -> f64,
+) -> Vec<Vec<(i64, Matrix3<f64>)>> {
+    let n_points = state.points.len();
+    let mut out = vec![Vec::new(); n_points];
+    let sigma_rad = cfg.sigma_attitude_bias_deg.to_radians();
+    if !cfg.attitude_bias_in_sigma
+        || cfg.attitude_bias_knot_s > 0.0
+        || sigma_rad.is_nan()
+        || sigma_rad <= 0.0
+    {
+        return out;
+    }
+    let window_s = (cfg.attitude_bias_tau_s / BIAS_WINDOWS_PER_TAU).max(1e-3);
+    let mut windows: Vec<(i64, Vec<usize>)> = Vec::new();
+    for c in 0..state.cameras.len() {
+        let w = (time_s(c) / window_s).floor() as i64;
+        match windows.iter_mut().find(|(k, _)| *k == w) {
+            Some((_, cams)) => cams.push(c),
+            None => windows.push((w, vec![c])),
+        }
+    }
+    // The prior gradient's change when a camera's prior mean turns by 1σ about each axis.
+    let mut turned = model.clone();
+    let mut changes = Vec::with_capacity(3 * windows.len());
+    for (_, cams) in &windows {
+        for axis in 0..3 {
+            let turn = UnitQuaternion::from_scaled_axis(Vector3::ith(axis, sigma_rad));
+            let change: Vec<(usize, nalgebra::SVector<f64, 6>)> = cams
+                .iter()
+                .filter_map(|&c| {
+                    let cam = &state.cameras[c];
+                    let before = model.camera_prior(c, cam)?;
+                    let mean = turned.priors[c].world_from_camera;
+                    turned.priors[c].world_from_camera = mean * turn;
+                    let after = turned.camera_prior(c, cam);
+                    turned.priors[c].world_from_camera = mean;
+                    let dr = after?.residual - before.residual;
+                    Some((c, before.jacobian.transpose() * dr))
+                })
+                .collect();
+            changes.push(change);
+        }
+    }
+    let Ok(responses) = prior_responses(model, state, observations, opts, &changes) else {
+        return out;
+    };
+    for (wi, (w, _)) in windows.iter().enumerate() {
+        for (p, o) in out.iter_mut().enumerate() {
+            let cols: Vec<Vector3<f64>> = (0..3)
+                .map(|a| responses[3 * wi + a][p].unwrap_or_else(Vector3::zeros))
+                .collect();
+            if cols.iter().any(|c| c.norm() > 1e-4) {
+                o.push((*w, Matrix3::from_columns(&cols)));
+            }
+        }
+    }
+    out
+}
+
+/// The centroid σ of a detection with this mask area, relative to `sigma_centroid_px`
+/// ([`SolveConfig::sigma_centroid_per_size`]): `√(1 + (per_size · √area / σc)²)`.
+pub fn size_sigma_scale(area_px: u32, per_size: f64, sigma_centroid_px: f64) -> f64 {
+    let r = per_size * f64::from(area_px).sqrt() / sigma_centroid_px;
+    let scale = (1.0 + r * r).sqrt();
+    if scale.is_finite() {
+        scale.min(1e3)
+    } else {
+        1.0
+    }
+}
+
 /// The centroid's share of a view's ray variance: `σc² / (σc² + (f · σatt)²)`, with `σatt` the RMS of the
 /// keyframe's reported attitude σ over the three axes. Where the attitude noise dwarfs the centroid's (an IMU of
 /// 0.7° is ≈ 17 px at f = 1334 px, share 0.004), how sharp a detection is hardly changes its ray, and a
@@ -670,14 +782,22 @@ fn solve_round(
     for (p, (_, members, _)) in tracks.iter().enumerate() {
         for &(f, d) in members {
             let kf = &input.keyframes[order[f]];
-            let score = kf.detections[det_index[f][d]].score;
-            let share =
-                centroid_share_of_ray(cfg.sigma_centroid_px, camera.f_px, &kf.sigma_attitude_rad);
+            let det = &kf.detections[det_index[f][d]];
+            let size = size_sigma_scale(
+                det.area_px,
+                cfg.sigma_centroid_per_size,
+                cfg.sigma_centroid_px,
+            );
+            let share = centroid_share_of_ray(
+                cfg.sigma_centroid_px * size,
+                camera.f_px,
+                &kf.sigma_attitude_rad,
+            );
             observations.push(Observation {
                 camera: cam_of_frame[&f],
                 point: p,
                 observed: frames[f].detections[d],
-                sigma_scale: score_sigma_scale(score, cfg.score_sigma, share),
+                sigma_scale: size * score_sigma_scale(det.score, cfg.score_sigma, share),
             });
             obs_member.push((f, d));
         }
@@ -787,6 +907,9 @@ fn solve_round(
         total_sq += r;
         members[o.point].push((input.keyframes[order[f]].seq, det_index[f][d]));
     }
+    let bias_shifts = bias_shifts_per_point(cfg, &model, &state, &kept_obs, &final_opts, |c| {
+        input.keyframes[order[used_frames[c]]].capture_time_us as f64 * 1e-6
+    });
     let mut spacers = Vec::new();
     for (p, (span_hint, _, _)) in tracks.iter().enumerate() {
         let n_views = members[p].len();
@@ -819,6 +942,7 @@ fn solve_round(
             n_views,
             reprojection_rms_px: (sq[p] / n_views as f64).sqrt(),
             observations: std::mem::take(&mut members[p]),
+            attitude_bias_shifts_m: bias_shifts.get(p).cloned().unwrap_or_default(),
         });
     }
     assign_phases(&mut spacers, &input.ledger, cfg.phase_gap_m);

@@ -532,3 +532,102 @@ fn out_and_back_passes_pin_down_a_drifting_tilt() {
         worst[1]
     );
 }
+
+/// The σ the solve carries for an unmodelled slow attitude bias (`attitude_bias_in_sigma`) is the spacers'
+/// real response to one: turn the reported attitude of every keyframe in one bias window by 1σ of the bias
+/// (0.05° about the camera x axis, the paper IMU's) and solve again: every spacer moves by what its
+/// first-order shift said (the adjustment's response, pose priors, boresight and the other tracks included),
+/// within 5 % or 0.5 mm; the ones the window sees move most, the others only through the shared boresight.
+#[test]
+fn the_attitude_bias_shift_in_the_sigma_is_what_a_turned_window_does() {
+    let cfg = SolveConfig {
+        attitude_bias_in_sigma: true,
+        ..survey_solve().to_config()
+    };
+    let p = SceneParams {
+        attitude_bias_rad: Vector3::zeros(),
+        ..forward_oblique_pass()
+    };
+    let scene = forward_oblique_scene(&p);
+    let base = solve_survey(&scene.input, &cfg).unwrap();
+    assert!(
+        base.spacers
+            .iter()
+            .all(|s| !s.attitude_bias_shifts_m.is_empty())
+    );
+    // The window of the middle span's middle spacer, by its first view.
+    let window_s = cfg.attitude_bias_tau_s / sagscope_companion::solve::BIAS_WINDOWS_PER_TAU;
+    let mid = &base.spacers[base.spacers.len() / 2];
+    let seq = mid.observations[0].0;
+    let kf = scene.input.keyframes.iter().find(|k| k.seq == seq).unwrap();
+    let window = (kf.capture_time_us as f64 * 1e-6 / window_s).floor() as i64;
+    let turn = nalgebra::UnitQuaternion::from_axis_angle(
+        &Vector3::x_axis(),
+        cfg.sigma_attitude_bias_deg.to_radians(),
+    );
+    let mut turned = scene.input.clone();
+    let mut n_turned = 0;
+    for k in &mut turned.keyframes {
+        if (k.capture_time_us as f64 * 1e-6 / window_s).floor() as i64 == window {
+            k.world_from_camera *= turn;
+            n_turned += 1;
+        }
+    }
+    assert!(n_turned >= 2, "{n_turned} keyframes in window {window}");
+    let moved = solve_survey(&turned, &cfg).unwrap();
+    let mut checked = 0;
+    for s in &base.spacers {
+        let Some((_, m)) = s.attitude_bias_shifts_m.iter().find(|(w, _)| *w == window) else {
+            continue;
+        };
+        let predicted = m.column(0).into_owned();
+        let after = moved
+            .spacers
+            .iter()
+            .min_by(|a, b| {
+                (a.position_m - s.position_m)
+                    .norm()
+                    .total_cmp(&(b.position_m - s.position_m).norm())
+            })
+            .unwrap();
+        let actual = after.position_m - s.position_m;
+        println!(
+            "spacer {}: predicted {:+.4?} m, re-solved {:+.4?} m",
+            s.id,
+            predicted.as_slice(),
+            actual.as_slice()
+        );
+        assert!(
+            (actual - predicted).norm() < (0.05 * predicted.norm()).max(0.0005),
+            "spacer {}: predicted {predicted:?}, actual {actual:?}",
+            s.id
+        );
+        checked += 1;
+    }
+    assert_eq!(
+        checked,
+        base.spacers.len(),
+        "every spacer responds through the boresight"
+    );
+    // The spacers the window's keyframes saw take the turn; the rest move an order of magnitude less.
+    let seen = |s: &sagscope_companion::solve::SpacerEstimate| {
+        s.observations.iter().any(|(q, _)| {
+            let k = turned.keyframes.iter().find(|k| k.seq == *q).unwrap();
+            (k.capture_time_us as f64 * 1e-6 / window_s).floor() as i64 == window
+        })
+    };
+    let largest = |want: bool| {
+        base.spacers
+            .iter()
+            .filter(|s| seen(s) == want)
+            .filter_map(|s| s.attitude_bias_shifts_m.iter().find(|(w, _)| *w == window))
+            .map(|(_, m)| m.column(0).norm())
+            .fold(0.0, f64::max)
+    };
+    println!(
+        "largest shift: seen {:.4} m, unseen {:.4} m",
+        largest(true),
+        largest(false)
+    );
+    assert!(largest(true) > 0.02 && largest(false) < 0.3 * largest(true));
+}

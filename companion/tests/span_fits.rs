@@ -7,8 +7,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use sagscope_companion::span::curve::cosh_m1;
 use sagscope_companion::span::{
-    AttachHeight, AttachSource, Attachments, ConductorData, GroundModel, ModelKind, SpanConfig,
-    SpanError, SpanFlag, SpanPoint, SpanStatus, ThermalConfig, fit_span, isotropic_covariance,
+    AttachHeight, AttachSource, Attachments, ConductorData, GroundModel, ModelKind, SharedError,
+    SpanConfig, SpanError, SpanFlag, SpanPoint, SpanStatus, ThermalConfig, fit_span,
+    fit_span_shared, isotropic_covariance,
 };
 
 /// A synthetic span: towers on a line at azimuth 30° from east, the conductor in a plane through the line,
@@ -471,4 +472,103 @@ fn clearance_and_temperature_come_with_the_fit() {
     assert!(t.possible);
     assert!(t.at_max_design.unwrap().sag_m > r.sag_m.unwrap());
     assert!(t.at_reference.unwrap().sag_m < r.sag_m.unwrap());
+}
+
+/// Errors the spacers share (a slow attitude bias moves a span's spacers together) widen the sag's σ and leave
+/// the sag alone: a 5 cm common rise of every spacer adds exactly the sag change that rise makes, in
+/// quadrature; with such rises drawn at random on top of independent point noise the reported σ is honest
+/// (RMS of error/σ ≈ 1 over 400 seeded trials), and without them it is far too small.
+#[test]
+fn shared_errors_widen_the_sigma_and_leave_the_sag() {
+    let s = paper_like();
+    let cfg = SpanConfig::default();
+    let attach = s.attachments(0.01);
+    let xs = stations(s.length(), 8);
+    let pts: Vec<SpanPoint> = xs
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| s.point(i as u64, x, 0.02))
+        .collect();
+    let rise = SharedError {
+        shifts_m: vec![Vector3::z() * 0.05; pts.len()],
+    };
+    let plain = fit_span(&pts, &attach, &cfg, None).unwrap();
+    let shared = fit_span_shared(&pts, std::slice::from_ref(&rise), &attach, &cfg, None).unwrap();
+    let (a, b) = (plain.catenary.unwrap().sag, shared.catenary.unwrap().sag);
+    assert!((a.sag_m - b.sag_m).abs() < 1e-9, "the fit moved");
+    let raised: Vec<SpanPoint> = pts
+        .iter()
+        .map(|p| SpanPoint {
+            position_m: p.position_m + Vector3::z() * 0.05,
+            ..*p
+        })
+        .collect();
+    let moved = fit_span(&raised, &attach, &cfg, None)
+        .unwrap()
+        .catenary
+        .unwrap()
+        .sag;
+    let change = (moved.sag_m - a.sag_m).abs();
+    println!(
+        "σ {:.4} m alone, shared part {:.4} m (a 5 cm rise moves the sag {change:.4} m), total {:.4} m",
+        a.sag_sigma_m, b.shared_sigma_m, b.sag_sigma_m
+    );
+    assert!(change > 0.04, "{change}");
+    assert!((b.shared_sigma_m - change).abs() < 0.02 * change);
+    let quad = (a.sag_sigma_m.powi(2) + b.shared_sigma_m.powi(2)).sqrt();
+    assert!((b.sag_sigma_m - quad).abs() < 1e-3 * quad);
+    assert_eq!(a.shared_sigma_m, 0.0);
+
+    // Honest σ: common rises of N(0, 5 cm) on top of 2 cm of independent noise.
+    let mut rng = ChaCha8Rng::seed_from_u64(2533);
+    let common = Normal::new(0.0, 0.05).unwrap();
+    let noise = Normal::new(0.0, 0.02).unwrap();
+    let truth = s.true_sag().0;
+    let (mut z_shared, mut z_plain) = (0.0, 0.0);
+    let trials = 400;
+    for _ in 0..trials {
+        let up = common.sample(&mut rng);
+        let noisy: Vec<SpanPoint> = pts
+            .iter()
+            .map(|p| SpanPoint {
+                position_m: p.position_m
+                    + Vector3::new(
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng) + up,
+                    ),
+                ..*p
+            })
+            .collect();
+        let with = fit_span_shared(&noisy, std::slice::from_ref(&rise), &attach, &cfg, None)
+            .unwrap()
+            .catenary
+            .unwrap()
+            .sag;
+        z_shared += ((with.sag_m - truth) / with.sag_sigma_m).powi(2);
+        z_plain += ((with.sag_m - truth) / a.sag_sigma_m).powi(2);
+    }
+    let (z_shared, z_plain) = (
+        (z_shared / trials as f64).sqrt(),
+        (z_plain / trials as f64).sqrt(),
+    );
+    println!("RMS error/σ: {z_shared:.3} with the shared error, {z_plain:.3} without");
+    assert!((0.85..1.15).contains(&z_shared), "{z_shared}");
+    assert!(z_plain > 1.8, "{z_plain}");
+
+    // A shared error must give one finite shift per point.
+    let short = SharedError {
+        shifts_m: vec![Vector3::z(); pts.len() - 1],
+    };
+    assert!(matches!(
+        fit_span_shared(&pts, &[short], &attach, &cfg, None),
+        Err(SpanError::BadSharedError { .. })
+    ));
+    let nan = SharedError {
+        shifts_m: vec![Vector3::new(f64::NAN, 0.0, 0.0); pts.len()],
+    };
+    assert!(matches!(
+        fit_span_shared(&pts, &[nan], &attach, &cfg, None),
+        Err(SpanError::BadSharedError { .. })
+    ));
 }

@@ -18,7 +18,9 @@ pub mod survey;
 
 pub use loss::RobustLoss;
 pub use model::{BundleModel, Linearization, Observation};
-pub use solver::{BundleState, SolverOptions, SolverSummary, TerminationReason, solve};
+pub use solver::{
+    BundleState, SolverOptions, SolverSummary, TerminationReason, prior_responses, solve,
+};
 
 /// Why a bundle adjustment could not run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -47,4 +49,7 @@ pub enum BaError {
     /// Nothing to adjust.
     #[error("the problem has no observations")]
     Empty,
+    /// The reduced camera system cannot be factored (a camera or point the observations do not fix).
+    #[error("the reduced camera system is singular")]
+    Singular,
 }

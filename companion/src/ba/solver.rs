@@ -552,6 +552,95 @@ impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
     }
 }
 
+/// First-order response of the adjusted points to shifted camera priors, at a converged `state`: each entry of
+/// `changes` lists, per camera, the change `Δg` of its prior's gradient `Jᵀ r` (e.g. the prior's mean turned by
+/// an attitude bias); the state moves by `Δx = −H⁻¹ Δg`, so the cameras by `S Δc = −Δg` (the undamped reduced
+/// system) and each point by `Δp = −V⁻¹ Wᵀ Δc`. Returns each change's point shifts (`None` for a point without
+/// a usable block); observations the state cannot project are left out, as in [`solve`].
+pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
+    model: &M,
+    state: &BundleState<M::Camera, M::Global>,
+    observations: &[Observation],
+    opts: &SolverOptions,
+    changes: &[Vec<(usize, SVector<f64, C>)>],
+) -> Result<Vec<Vec<Option<Vector3<f64>>>>, BaError> {
+    let n_cameras = state.cameras.len();
+    let n_points = state.points.len();
+    if let Some((index, o)) = observations
+        .iter()
+        .enumerate()
+        .find(|(_, o)| o.camera >= n_cameras || o.point >= n_points)
+    {
+        return Err(BaError::IndexOutOfRange {
+            index,
+            camera: o.camera,
+            point: o.point,
+        });
+    }
+    let active: Vec<bool> = observations
+        .iter()
+        .map(|o| {
+            model
+                .residual(
+                    o,
+                    &state.cameras[o.camera],
+                    &state.global,
+                    &state.points[o.point],
+                )
+                .is_some_and(|r| r.iter().all(|v| v.is_finite()))
+        })
+        .collect();
+    let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
+    let solver = Solver {
+        model,
+        obs: observations,
+        st,
+        opts: *opts,
+        n_cameras,
+        n_points,
+        free_global: model.global_free(),
+    };
+    let lz = solver.linearize(state);
+    let n = solver.dim();
+    let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
+    let mut rhs = vec![0.0; n];
+    let v_inv = solver.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
+    s_mat.factor().map_err(|_| BaError::Singular)?;
+    let gofs = n_cameras * C;
+    let mut out = Vec::with_capacity(changes.len());
+    for change in changes {
+        let mut dc = vec![0.0; n];
+        for (c, g) in change {
+            if *c >= n_cameras || model.camera_fixed(*c) {
+                continue;
+            }
+            for a in 0..C {
+                dc[c * C + a] -= g[a];
+            }
+        }
+        s_mat.solve_in_place(&mut dc);
+        let dg = SVector::<f64, G>::from_fn(|a, _| dc[gofs + a]);
+        let shifts = (0..n_points)
+            .map(|i| {
+                let vinv = v_inv[i]?;
+                let mut b = Vector3::zeros();
+                for &k in
+                    &solver.st.by_point[solver.st.point_start[i]..solver.st.point_start[i + 1]]
+                {
+                    let Some(l) = &lz.lin[k] else { continue };
+                    let c = observations[k].camera;
+                    let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
+                    b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
+                }
+                let d = vinv * b;
+                d.iter().all(|v| v.is_finite()).then_some(d)
+            })
+            .collect();
+        out.push(shifts);
+    }
+    Ok(out)
+}
+
 /// Adjust `state` in place to minimise the cost of `observations` under `model`.
 pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
     model: &M,

@@ -4,15 +4,17 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{UnitQuaternion, Vector2};
+use nalgebra::{DMatrix, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::geodesy::LocalFrame;
 
 use super::solver::{SolveOutcome, SolverError, SurveySolver};
 use super::survey::solve_keyframes;
 use crate::ledger::{LedgerEnu, TowerLedger};
 use crate::report::SpanReport;
-use crate::solve::{SolveConfig, SpacerEstimate, SurveyInput, solve_survey};
-use crate::span::{AttachHeight, Attachments, GroundModel, SpanConfig, SpanPoint, fit_span};
+use crate::solve::{BIAS_WINDOWS_PER_TAU, SolveConfig, SpacerEstimate, SurveyInput, solve_survey};
+use crate::span::{
+    AttachHeight, Attachments, GroundModel, SharedError, SpanConfig, SpanPoint, fit_span_shared,
+};
 use crate::store::{KeyframeRecord, SessionRecord, SpanRecord};
 
 /// Reference sags (span from 1, phase name) → metres, e.g. from the sim's `truth.json`.
@@ -124,7 +126,8 @@ impl PipelineSolver {
                 covariance_m2: s.covariance_m2,
             })
             .collect();
-        let result = fit_span(&points, &attachments, &self.span, ground)
+        let shared = shared_bias_errors(spacers);
+        let result = fit_span_shared(&points, &shared, &attachments, &self.span, ground)
             .map_err(|e| SolverError(format!("span {span} phase {phase_name}: {e}")))?;
         let span_u32 = u32::try_from(span).unwrap_or(u32::MAX);
         let report = SpanReport {
@@ -161,4 +164,50 @@ pub fn span_reports(spans: &[SpanRecord]) -> Vec<SpanReport> {
         .iter()
         .filter_map(|s| serde_json::from_value(s.detail.clone()).ok())
         .collect()
+}
+
+/// The attitude-bias errors a span's spacers share ([`SpacerEstimate::attitude_bias_shifts_m`]), as independent
+/// errors: per camera axis, the windows that any of them has are correlated by
+/// `exp(−|i − j| / BIAS_WINDOWS_PER_TAU)`, so with `C = L Lᵀ` error `k` moves point `p` by `Σ_i L_ik · shift_pi`
+/// (the shift zero where a point has no view in window `i`).
+fn shared_bias_errors(spacers: &[&SpacerEstimate]) -> Vec<SharedError> {
+    let mut windows: Vec<i64> = spacers
+        .iter()
+        .flat_map(|s| s.attitude_bias_shifts_m.iter().map(|(w, _)| *w))
+        .collect();
+    windows.sort_unstable();
+    windows.dedup();
+    let n = windows.len();
+    let corr = DMatrix::from_fn(n, n, |i, j| {
+        (-((windows[i] - windows[j]).abs() as f64) / BIAS_WINDOWS_PER_TAU).exp()
+    });
+    let Some(chol) = corr.cholesky() else {
+        return Vec::new();
+    };
+    let l = chol.l();
+    let mut out = Vec::with_capacity(3 * n);
+    for axis in 0..3 {
+        // shift[i][p]: point p's shift for window i.
+        let shift: Vec<Vec<Vector3<f64>>> = windows
+            .iter()
+            .map(|w| {
+                spacers
+                    .iter()
+                    .map(|s| {
+                        s.attitude_bias_shifts_m
+                            .iter()
+                            .find(|(k, _)| k == w)
+                            .map_or_else(Vector3::zeros, |(_, m)| m.column(axis).into_owned())
+                    })
+                    .collect()
+            })
+            .collect();
+        for k in 0..n {
+            let shifts_m = (0..spacers.len())
+                .map(|p| (k..n).map(|i| shift[i][p] * l[(i, k)]).sum())
+                .collect();
+            out.push(SharedError { shifts_m });
+        }
+    }
+    out
 }

@@ -28,7 +28,7 @@
 //!       "parabola" / "catenary": {
 //!           "model": "parabola" | "catenary",
 //!           "params": [a0, a1, a2] | [x0_m, y0_m, c_m], "covariance": [[…],[…],[…]],
-//!           "sag": { "sag_m", "sag_sigma_m", "sag_x_m", "perp_sag_m", "perp_sag_sigma_m",
+//!           "sag": { "sag_m", "sag_sigma_m", "shared_sigma_m", "sag_x_m", "perp_sag_m", "perp_sag_sigma_m",
 //!                    "midspan_sag_m", "midspan_sag_sigma_m", "chord_slope_deg",
 //!                    "low_point": { "x_m", "y_m", "position_enu_m", "inside_span" } },
 //!           "rms_residual_m", "chi2_reduced" | null, "n_used", "iterations" } | null,

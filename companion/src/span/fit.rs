@@ -5,12 +5,12 @@ use nalgebra::{Matrix2, Matrix3, Vector3};
 use super::clearance::{GroundModel, clearance};
 use super::curve::Curve;
 use super::plane::ConductorPlane;
-use super::robust::{Observation, RobustFit, catenary_seed, fit_robust};
-use super::sag::{propagate, readout};
+use super::robust::{Observation, RobustFit, catenary_seed, fit_robust, refit_with_weights};
+use super::sag::{propagate, readout, sag_values};
 use super::thermal::correct_sag;
 use super::types::{
     AttachHeight, AttachResult, AttachSource, Attachments, CurveResult, ModelKind, PointResult,
-    SpanConfig, SpanError, SpanFlag, SpanPoint, SpanResult, SpanStatus,
+    SharedError, SpanConfig, SpanError, SpanFlag, SpanPoint, SpanResult, SpanStatus,
 };
 
 /// Fit one span and phase.
@@ -25,7 +25,29 @@ pub fn fit_span(
     cfg: &SpanConfig,
     ground: Option<&GroundModel>,
 ) -> Result<SpanResult, SpanError> {
+    fit_span_shared(points, &[], attach, cfg, ground)
+}
+
+/// [`fit_span`] with errors the points share (`shared`: each one's 1σ shift of every point, e.g. one window of
+/// the attitude bias about one axis). They do not move the fit; each adds the fit's response to it,
+/// `Δθ Δθᵀ` with the converged weights held, to the curve's covariance, so the sag's σ holds what the
+/// independent point covariances cannot: a common shift of a span's spacers.
+pub fn fit_span_shared(
+    points: &[SpanPoint],
+    shared: &[SharedError],
+    attach: &Attachments,
+    cfg: &SpanConfig,
+    ground: Option<&GroundModel>,
+) -> Result<SpanResult, SpanError> {
     validate(points, attach)?;
+    if let Some(e) = shared.iter().find(|e| {
+        e.shifts_m.len() != points.len() || !e.shifts_m.iter().flatten().all(|v| v.is_finite())
+    }) {
+        return Err(SpanError::BadSharedError {
+            points: points.len(),
+            shifts: e.shifts_m.len(),
+        });
+    }
     let plane = ConductorPlane::fit(
         points,
         attach.tower_a_xy_m,
@@ -116,18 +138,57 @@ pub fn fit_span(
         flags.push(SpanFlag::Outliers);
     }
 
-    let to_result = |f: &RobustFit| CurveResult {
-        model: f.curve.kind(),
-        params: f.curve.params().into(),
-        covariance: f.covariance.into(),
-        sag: readout(&f.curve, &f.covariance, xa, xb, &plane),
-        rms_residual_m: f.rms_m,
-        chi2_reduced: f.chi2_reduced,
-        n_used: f.n_used,
-        iterations: f.iterations,
+    // The fits' responses to the shared errors, added to their covariances.
+    let shared_cov = |f: &RobustFit| -> Matrix3<f64> {
+        let base = f.curve.params();
+        let mut cov = Matrix3::zeros();
+        for e in shared {
+            let mut moved = obs.clone();
+            for ((o, p), d) in moved.iter_mut().zip(points).zip(&e.shifts_m) {
+                let xy = plane.to_xy(&(p.position_m + d));
+                o.x_m = xy.x;
+                o.y_m = xy.y;
+            }
+            if let Some(c) = refit_with_weights(f.curve.kind(), &moved, f, cfg) {
+                let dp = c.params() - base;
+                if dp.iter().all(|v| v.is_finite()) {
+                    cov += dp * dp.transpose();
+                }
+            }
+        }
+        cov
     };
-    let parabola = parabola_fit.as_ref().map(to_result);
-    let catenary = catenary_fit.as_ref().map(to_result);
+    let mut parabola_fit = parabola_fit;
+    let mut catenary_fit = catenary_fit;
+    let mut shared_part = [Matrix3::zeros(); 2];
+    for (f, part) in [&mut parabola_fit, &mut catenary_fit]
+        .into_iter()
+        .zip(shared_part.iter_mut())
+    {
+        if let Some(f) = f.as_mut()
+            && !shared.is_empty()
+        {
+            *part = shared_cov(f);
+            f.covariance += *part;
+        }
+    }
+    let reported_fit = catenary_fit.as_ref().or(parabola_fit.as_ref());
+    let to_result = |f: &RobustFit, part: &Matrix3<f64>| {
+        let mut sag = readout(&f.curve, &f.covariance, xa, xb, &plane);
+        sag.shared_sigma_m = propagate(&f.curve, part, |c| sag_values(c, xa, xb).sag_m);
+        CurveResult {
+            model: f.curve.kind(),
+            params: f.curve.params().into(),
+            covariance: f.covariance.into(),
+            sag,
+            rms_residual_m: f.rms_m,
+            chi2_reduced: f.chi2_reduced,
+            n_used: f.n_used,
+            iterations: f.iterations,
+        }
+    };
+    let parabola = parabola_fit.as_ref().map(|f| to_result(f, &shared_part[0]));
+    let catenary = catenary_fit.as_ref().map(|f| to_result(f, &shared_part[1]));
     let reported = catenary.as_ref().or(parabola.as_ref());
     if reported.is_some_and(|r| !r.sag.low_point.inside_span) {
         flags.push(SpanFlag::LowPointAtSupport);

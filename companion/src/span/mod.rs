@@ -18,7 +18,7 @@ pub mod types;
 
 pub use clearance::{GroundError, GroundModel};
 pub use curve::Curve;
-pub use fit::{fit_span, isotropic_covariance, reported_curve};
+pub use fit::{fit_span, fit_span_shared, isotropic_covariance, reported_curve};
 pub use paper::{PaperSag, paper_sag};
 pub use thermal::{ConductorData, ThermalConfig, ThermalResult};
 pub use types::*;

@@ -141,6 +141,28 @@ pub fn fit_robust(
     })
 }
 
+/// The curve refitted to `obs` (moved observations of the same points) with `fit`'s converged weights held:
+/// the first-order response of the fit to a change of its data, for errors shared by several points.
+pub fn refit_with_weights(
+    kind: ModelKind,
+    obs: &[Observation],
+    fit: &RobustFit,
+    cfg: &SpanConfig,
+) -> Option<Curve> {
+    let var = effective_variances(obs, Some(&fit.curve), cfg.min_sigma_m);
+    let w: Vec<f64> = fit
+        .robust_weight
+        .iter()
+        .zip(&var)
+        .map(|(r, v)| r / v)
+        .collect();
+    let refit = match kind {
+        ModelKind::Parabola => fit_parabola_weighted(obs, &w),
+        ModelKind::Catenary => fit_catenary_weighted(obs, &w, &fit.curve, cfg),
+    };
+    refit.map(|(c, _)| c)
+}
+
 /// Effective residual variance of every observation given the current curve's slope.
 fn effective_variances(obs: &[Observation], curve: Option<&Curve>, min_sigma_m: f64) -> Vec<f64> {
     obs.iter()

@@ -106,6 +106,7 @@ pub fn readout(
     SagReadout {
         sag_m: v.sag_m,
         sag_sigma_m,
+        shared_sigma_m: 0.0,
         sag_x_m: v.sag_x_m,
         perp_sag_m: v.perp_sag_m,
         perp_sag_sigma_m,

@@ -19,6 +19,14 @@ pub struct SpanPoint {
     pub covariance_m2: Matrix3<f64>,
 }
 
+/// An error shared by several spacers of a span (one window of the attitude bias about one camera axis,
+/// [`crate::solve::SpacerEstimate::attitude_bias_shifts_m`]): its 1σ shift of every point, ENU metres, in the
+/// order of the span's points (zero for a point it does not touch).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SharedError {
+    pub shifts_m: Vec<Vector3<f64>>,
+}
+
 /// A known attachment height (from the tower ledger): the conductor attaches at the tower's station along the
 /// line at this ENU up coordinate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -240,8 +248,12 @@ pub struct SagReadout {
     /// Engineering sag: the largest distance between chord and curve measured along the plane's y axis
     /// (vertical when there is no swing). The reported value.
     pub sag_m: f64,
-    /// 1σ of `sag_m`, propagated from the point covariances.
+    /// 1σ of `sag_m`, propagated from the point covariances and the errors the spacers share.
     pub sag_sigma_m: f64,
+    /// The part of `sag_sigma_m` from the errors the spacers share ([`SharedError`]: the attitude bias);
+    /// 0 without any.
+    #[serde(default)]
+    pub shared_sigma_m: f64,
     /// Station of the largest sag.
     pub sag_x_m: f64,
     /// The paper's sag: the same largest distance measured perpendicular to the chord AB (= sag · cos β).
@@ -360,4 +372,12 @@ pub enum SpanError {
     /// A tower position or attachment height is not finite.
     #[error("non-finite tower position or attachment height")]
     NonFiniteAttachment,
+    /// A shared error does not give one finite shift per point.
+    #[error("shared error with {shifts} shift(s) for {points} point(s), or a non-finite shift")]
+    BadSharedError {
+        /// Points of the span.
+        points: usize,
+        /// Shifts given.
+        shifts: usize,
+    },
 }

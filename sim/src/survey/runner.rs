@@ -127,6 +127,22 @@ fn free_udp_port() -> Result<u16> {
 /// spacing, the jitter dropped every third frame of the paper flight: 1045 keyframes of 1584 frames).
 pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
 
+/// The ground settings the survey gives the ground: the survey preset (why each one:
+/// `sagscope_companion::config::SURVEY_GROUND_TOML`) and, when the scenario's IMU has a slowly varying attitude
+/// bias, its size and correlation time from the data sheet, carried into every sag's σ
+/// (`attitude_bias_in_sigma`; the bias is not estimated).
+pub fn ground_config_toml(s: &Scenario) -> String {
+    let mut toml = sagscope_companion::config::SURVEY_GROUND_TOML.to_owned();
+    let e = &s.sensors;
+    if e.attitude_bias_deg > 0.0 && e.attitude_bias_tau_s > 0.0 {
+        toml.push_str(&format!(
+            "attitude_bias_in_sigma = true\nsigma_attitude_bias_deg = {:?}\nattitude_bias_tau_s = {:?}\n",
+            e.attitude_bias_deg, e.attitude_bias_tau_s
+        ));
+    }
+    toml
+}
+
 /// The onboard configuration the survey gives the onboard: the scenario's camera, origin and the attitude
 /// accuracy of its simulated IMU and gimbal (noise, bias and gimbal σ together), as an operator would
 /// configure it from the units' data sheets; the keyframe baseline follows the flight plan
@@ -247,8 +263,7 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
     let onboard_toml = out.join("onboard.toml");
     std::fs::write(&onboard_toml, onboard_config_toml(&s)?)?;
     let ground_toml = out.join("ground.toml");
-    // The survey's ground settings (why each one: `sagscope_companion::config::SURVEY_GROUND_TOML`).
-    std::fs::write(&ground_toml, sagscope_companion::config::SURVEY_GROUND_TOML)?;
+    std::fs::write(&ground_toml, ground_config_toml(&s))?;
 
     // Ports.
     let ground_port = free_udp_port()?;
@@ -430,6 +445,34 @@ mod tests {
     use super::*;
     use sagscope_firmware::config::OnboardConfig;
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
+
+    /// The ground gets the survey preset plus the scenario IMU's bias (size and correlation time) for the
+    /// sags' σ, and without a bias none of it.
+    #[test]
+    fn the_ground_gets_the_imu_bias_for_the_sigma() {
+        use sagscope_companion::config::GroundSettings;
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/harsh.toml");
+        let mut s = Scenario::load(&path).unwrap();
+        let g = GroundSettings::from_toml(&ground_config_toml(&s))
+            .unwrap()
+            .solve;
+        assert!(g.attitude_bias_in_sigma);
+        assert_eq!(g.sigma_attitude_bias_deg, s.sensors.attitude_bias_deg);
+        assert_eq!(g.attitude_bias_tau_s, s.sensors.attitude_bias_tau_s);
+        assert_eq!(
+            g.attitude_bias_knot_s, 0.0,
+            "the bias is carried, not estimated"
+        );
+        let preset = GroundSettings::from_toml(sagscope_companion::config::SURVEY_GROUND_TOML)
+            .unwrap()
+            .solve;
+        assert_eq!(g.min_score, preset.min_score);
+        s.sensors.attitude_bias_deg = 0.0;
+        let g = GroundSettings::from_toml(&ground_config_toml(&s))
+            .unwrap()
+            .solve;
+        assert!(!g.attitude_bias_in_sigma);
+    }
 
     /// The paper flight through the onboard's keyframe selector, configured as a survey configures it, on the
     /// positions the onboard is told (RTK errors included): at least 99 % of the frames are keyframes (with the
