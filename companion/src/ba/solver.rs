@@ -211,7 +211,78 @@ struct Solver<'a, const C: usize, const G: usize, M: BundleModel<C, G>> {
     free_global: [bool; G],
 }
 
-impl<const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'_, C, G, M> {
+impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, M> {
+    /// Checks the problem and builds its structure over the observations `state` can project; also returns how
+    /// many it cannot.
+    fn new(
+        model: &'a M,
+        state: &BundleState<M::Camera, M::Global>,
+        observations: &'a [Observation],
+        opts: &SolverOptions,
+    ) -> Result<(Self, usize), BaError> {
+        if observations.is_empty() {
+            return Err(BaError::Empty);
+        }
+        let n_cameras = state.cameras.len();
+        let n_points = state.points.len();
+        for (index, o) in observations.iter().enumerate() {
+            if o.camera >= n_cameras || o.point >= n_points {
+                return Err(BaError::IndexOutOfRange {
+                    index,
+                    camera: o.camera,
+                    point: o.point,
+                });
+            }
+            if !o.observed.iter().all(|v| v.is_finite()) {
+                return Err(BaError::NonFinite {
+                    what: "observation",
+                    index,
+                });
+            }
+            if !(o.sigma_scale.is_finite() && o.sigma_scale > 0.0) {
+                return Err(BaError::NonFinite {
+                    what: "observation sigma_scale (must be positive)",
+                    index,
+                });
+            }
+        }
+        if let Some(index) = state
+            .points
+            .iter()
+            .position(|p| !p.iter().all(|v| v.is_finite()))
+        {
+            return Err(BaError::NonFinite {
+                what: "point",
+                index,
+            });
+        }
+        let active: Vec<bool> = observations
+            .iter()
+            .map(|o| {
+                model
+                    .residual(
+                        o,
+                        &state.cameras[o.camera],
+                        &state.global,
+                        &state.points[o.point],
+                    )
+                    .is_some_and(|r| r.iter().all(|v| v.is_finite()))
+            })
+            .collect();
+        let excluded = active.iter().filter(|a| !**a).count();
+        let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
+        let solver = Solver {
+            model,
+            obs: observations,
+            st,
+            opts: *opts,
+            n_cameras,
+            n_points,
+            free_global: model.global_free(),
+        };
+        Ok((solver, excluded))
+    }
+
     fn dim(&self) -> usize {
         self.n_cameras * C + G
     }
@@ -564,42 +635,8 @@ pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
     opts: &SolverOptions,
     changes: &[Vec<(usize, SVector<f64, C>)>],
 ) -> Result<Vec<Vec<Option<Vector3<f64>>>>, BaError> {
-    let n_cameras = state.cameras.len();
-    let n_points = state.points.len();
-    if let Some((index, o)) = observations
-        .iter()
-        .enumerate()
-        .find(|(_, o)| o.camera >= n_cameras || o.point >= n_points)
-    {
-        return Err(BaError::IndexOutOfRange {
-            index,
-            camera: o.camera,
-            point: o.point,
-        });
-    }
-    let active: Vec<bool> = observations
-        .iter()
-        .map(|o| {
-            model
-                .residual(
-                    o,
-                    &state.cameras[o.camera],
-                    &state.global,
-                    &state.points[o.point],
-                )
-                .is_some_and(|r| r.iter().all(|v| v.is_finite()))
-        })
-        .collect();
-    let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
-    let solver = Solver {
-        model,
-        obs: observations,
-        st,
-        opts: *opts,
-        n_cameras,
-        n_points,
-        free_global: model.global_free(),
-    };
+    let (solver, _) = Solver::new(model, state, observations, opts)?;
+    let (n_cameras, n_points) = (solver.n_cameras, solver.n_points);
     let lz = solver.linearize(state);
     let n = solver.dim();
     let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
@@ -649,66 +686,8 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
     opts: &SolverOptions,
 ) -> Result<SolverSummary, BaError> {
     let start = Instant::now();
-    if observations.is_empty() {
-        return Err(BaError::Empty);
-    }
-    let n_cameras = state.cameras.len();
-    let n_points = state.points.len();
-    for (index, o) in observations.iter().enumerate() {
-        if o.camera >= n_cameras || o.point >= n_points {
-            return Err(BaError::IndexOutOfRange {
-                index,
-                camera: o.camera,
-                point: o.point,
-            });
-        }
-        if !o.observed.iter().all(|v| v.is_finite()) {
-            return Err(BaError::NonFinite {
-                what: "observation",
-                index,
-            });
-        }
-        if !(o.sigma_scale.is_finite() && o.sigma_scale > 0.0) {
-            return Err(BaError::NonFinite {
-                what: "observation sigma_scale (must be positive)",
-                index,
-            });
-        }
-    }
-    if let Some(index) = state
-        .points
-        .iter()
-        .position(|p| !p.iter().all(|v| v.is_finite()))
-    {
-        return Err(BaError::NonFinite {
-            what: "point",
-            index,
-        });
-    }
-    let active: Vec<bool> = observations
-        .iter()
-        .map(|o| {
-            model
-                .residual(
-                    o,
-                    &state.cameras[o.camera],
-                    &state.global,
-                    &state.points[o.point],
-                )
-                .is_some_and(|r| r.iter().all(|v| v.is_finite()))
-        })
-        .collect();
-    let excluded_observations = active.iter().filter(|a| !**a).count();
-    let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
-    let solver = Solver {
-        model,
-        obs: observations,
-        st,
-        opts: *opts,
-        n_cameras,
-        n_points,
-        free_global: model.global_free(),
-    };
+    let (solver, excluded_observations) = Solver::new(model, state, observations, opts)?;
+    let n_cameras = solver.n_cameras;
     let initial_cost = solver.cost(state).ok_or(BaError::InitialCostNotFinite)?;
     let n = solver.dim();
     let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
