@@ -18,7 +18,6 @@
 //! score_sigma_gain = 0.0     # > 0: centroid σ × exp(gain · share · (score_sigma_full − score)), at least 1×;
 //!                            # share = the centroid's part of the ray variance (crate::solve::centroid_share_of_ray)
 //! score_sigma_full = 0.95
-//! sigma_centroid_per_size = 0.0  # > 0: centroid σ² = sigma_centroid_px² + (this · √mask area)²
 //! max_iterations = 50
 //! refine_boresight = true
 //! sigma_boresight_deg = 3.0
@@ -26,7 +25,7 @@
 //! attitude_bias_knot_s = 0.0   # > 0: a slowly varying attitude bias, knots this far apart
 //! sigma_attitude_bias_deg = 0.05
 //! attitude_bias_tau_s = 120.0
-//! attitude_bias_in_sigma = false  # true: the unmodelled bias (σ and τ above) widens the spacers' and sags' σ
+//! attitude_bias_in_sigma = false  # true: the unmodelled bias (σ and τ above) widens every sag's σ
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
@@ -92,7 +91,6 @@ pub struct SolveSettings {
     pub min_score: f64,
     pub score_sigma_gain: f64,
     pub score_sigma_full: f64,
-    pub sigma_centroid_per_size: f64,
     pub drop_border: bool,
     pub min_ray_angle_deg: f64,
     pub min_depth_m: f64,
@@ -128,7 +126,6 @@ impl Default for SolveSettings {
             min_score: d.min_score,
             score_sigma_gain: d.score_sigma.0,
             score_sigma_full: d.score_sigma.1,
-            sigma_centroid_per_size: d.sigma_centroid_per_size,
             drop_border: d.drop_border,
             min_ray_angle_deg: d.min_ray_angle_deg,
             min_depth_m: d.min_depth_m,
@@ -164,7 +161,6 @@ impl SolveSettings {
             loss,
             min_score: self.min_score,
             score_sigma: (self.score_sigma_gain, self.score_sigma_full),
-            sigma_centroid_per_size: self.sigma_centroid_per_size,
             drop_border: self.drop_border,
             min_ray_angle_deg: self.min_ray_angle_deg,
             min_depth_m: self.min_depth_m,
@@ -293,12 +289,6 @@ impl GroundSettings {
             v.score_sigma_full.is_finite(),
             "solve.score_sigma_full",
             || format!("{} is not a score", v.score_sigma_full),
-        )?;
-        let per_size = v.sigma_centroid_per_size;
-        require(
-            per_size.is_finite() && per_size >= 0.0,
-            "solve.sigma_centroid_per_size",
-            || format!("{per_size} is not a non-negative σ per pixel of size (0 turns it off)"),
         )?;
         let clearance = v.tower_clearance_m;
         require(

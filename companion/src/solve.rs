@@ -132,12 +132,6 @@ pub struct SolveConfig {
     /// 1.9 px at 0.8–0.9, 3.6 px at 0.7–0.8, 5.6 px below), so a soft weight keeps the views a hard cut
     /// would drop without letting them pull like the sharp ones.
     pub score_sigma: (f64, f64),
-    /// Size term of the centroid σ, pixels per pixel of detection size (√ of the mask area): a detection's
-    /// σ² is `sigma_centroid_px² + (this · √area)²` before the score weighting
-    /// ([`size_sigma_scale`]). The segmenter's centroid error grows with the spacer's apparent size, as its
-    /// masks miss the far ends of large spacers (held-out tiles, score ≥ 0.8, per-axis RMS: ≈ 1 px below
-    /// √area 30 px, 1.65 px at 42, 2.4 px at 68); 0 weighs every size the same.
-    pub sigma_centroid_per_size: f64,
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
     /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
@@ -196,13 +190,13 @@ pub struct SolveConfig {
     /// Correlation time of the attitude bias (first-order Gauss–Markov), seconds.
     pub attitude_bias_tau_s: f64,
     /// Carry the slowly varying attitude bias (`sigma_attitude_bias_deg` per axis, correlation time
-    /// `attitude_bias_tau_s`) into the spacers' and the sags' σ when it is not modelled (`attitude_bias_knot_s` =
-    /// 0): every spacer gets its first-order shift for a 1σ turn of its views in each window of capture time
-    /// ([`BIAS_WINDOWS_PER_TAU`] to a correlation time; [`crate::triangulate::common_rotation_shifts`]), and the
-    /// span fit treats each window and axis as an error shared by all its spacers, correlated between windows
-    /// as the Gauss–Markov bias is ([`SpacerEstimate::attitude_bias_shifts_m`]).
-    /// A bias that hardly changes while a span is flown moves all of its spacers together, which the rays
-    /// cannot see and the point covariances do not hold.
+    /// `attitude_bias_tau_s`) into every sag's σ when it is not modelled (`attitude_bias_knot_s` = 0): every
+    /// spacer gets the adjustment's first-order response to a 1σ turn of the camera priors in each window of
+    /// capture time ([`BIAS_WINDOWS_PER_TAU`] to a correlation time; [`crate::ba::prior_responses`]), and the
+    /// span fit treats each window and axis as an error shared by its spacers, correlated between windows as
+    /// the Gauss–Markov bias is ([`SpacerEstimate::attitude_bias_shifts_m`]). A bias that hardly changes while
+    /// a span is flown moves all of its spacers together, which the rays cannot see and the point covariances
+    /// do not hold. The spacers' own covariances stay as they are.
     pub attitude_bias_in_sigma: bool,
     /// Largest number of bundle-adjustment iterations.
     pub max_iterations: usize,
@@ -215,7 +209,6 @@ impl Default for SolveConfig {
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
             score_sigma: (0.0, 0.95),
-            sigma_centroid_per_size: 0.0,
             drop_border: false,
             require_conductor_support: true,
             min_ray_angle_deg: 2.0,
@@ -643,18 +636,6 @@ fn bias_shifts_per_point(
     out
 }
 
-/// The centroid σ of a detection with this mask area, relative to `sigma_centroid_px`
-/// ([`SolveConfig::sigma_centroid_per_size`]): `√(1 + (per_size · √area / σc)²)`.
-pub fn size_sigma_scale(area_px: u32, per_size: f64, sigma_centroid_px: f64) -> f64 {
-    let r = per_size * f64::from(area_px).sqrt() / sigma_centroid_px;
-    let scale = (1.0 + r * r).sqrt();
-    if scale.is_finite() {
-        scale.min(1e3)
-    } else {
-        1.0
-    }
-}
-
 /// The centroid's share of a view's ray variance: `σc² / (σc² + (f · σatt)²)`, with `σatt` the RMS of the
 /// keyframe's reported attitude σ over the three axes. Where the attitude noise dwarfs the centroid's (an IMU of
 /// 0.7° is ≈ 17 px at f = 1334 px, share 0.004), how sharp a detection is hardly changes its ray, and a
@@ -782,22 +763,14 @@ fn solve_round(
     for (p, (_, members, _)) in tracks.iter().enumerate() {
         for &(f, d) in members {
             let kf = &input.keyframes[order[f]];
-            let det = &kf.detections[det_index[f][d]];
-            let size = size_sigma_scale(
-                det.area_px,
-                cfg.sigma_centroid_per_size,
-                cfg.sigma_centroid_px,
-            );
-            let share = centroid_share_of_ray(
-                cfg.sigma_centroid_px * size,
-                camera.f_px,
-                &kf.sigma_attitude_rad,
-            );
+            let score = kf.detections[det_index[f][d]].score;
+            let share =
+                centroid_share_of_ray(cfg.sigma_centroid_px, camera.f_px, &kf.sigma_attitude_rad);
             observations.push(Observation {
                 camera: cam_of_frame[&f],
                 point: p,
                 observed: frames[f].detections[d],
-                sigma_scale: size * score_sigma_scale(det.score, cfg.score_sigma, share),
+                sigma_scale: score_sigma_scale(score, cfg.score_sigma, share),
             });
             obs_member.push((f, d));
         }

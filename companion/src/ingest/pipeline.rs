@@ -1,5 +1,5 @@
 //! The real solver of the ground loop: stored keyframes → [`solve_survey`] (association, triangulation,
-//! bundle adjustment) → per span and phase [`fit_span`] → span records whose `detail` is the full
+//! bundle adjustment) → per span and phase [`crate::span::fit_span_shared`] → span records whose `detail` is the full
 //! [`SpanReport`] (so reports can be rebuilt from the store).
 
 use std::collections::BTreeMap;
