@@ -2,7 +2,8 @@
 //!
 //! Columns, in order: the contract's `span,phase,from_tower,to_tower,true_sag_m,sag_m,parabola_sag_m,
 //! catenary_sag_m,perp_sag_m,error_m,error_pct,sigma_m,n_spacers,status`, then `model,midspan_sag_m,
-//! low_point_x_m,low_point_up_m,swing_deg,rms_m,n_outliers,clearance_m,sag_ref_temp_m,sag_max_temp_m,flags`.
+//! low_point_x_m,low_point_up_m,swing_deg,rms_m,n_outliers,clearance_m,sag_ref_temp_m,sag_max_temp_m,flags,
+//! shared_sigma_m` (the part of `sigma_m` from errors the spacers share: the IMU's slow attitude bias).
 //! `sag_m` is the reported (catenary, unless its fit failed: see `model`) engineering sag, `perp_sag_m` the
 //! paper's perpendicular one; empty cells are unknown values. Numbers in metres with millimetre precision
 //! (percentages with two decimals, angles with two).
@@ -13,7 +14,7 @@ use crate::span::SpanFlag;
 /// The header row.
 pub const HEADER: &str = "span,phase,from_tower,to_tower,true_sag_m,sag_m,parabola_sag_m,catenary_sag_m,\
 perp_sag_m,error_m,error_pct,sigma_m,n_spacers,status,model,midspan_sag_m,low_point_x_m,low_point_up_m,\
-swing_deg,rms_m,n_outliers,clearance_m,sag_ref_temp_m,sag_max_temp_m,flags";
+swing_deg,rms_m,n_outliers,clearance_m,sag_ref_temp_m,sag_max_temp_m,flags,shared_sigma_m";
 
 /// The whole file.
 pub fn to_csv(report: &SurveyReport) -> String {
@@ -67,6 +68,7 @@ pub fn to_csv(report: &SurveyReport) -> String {
             m3(thermal.and_then(|t| t.at_reference).map(|t| t.sag_m)),
             m3(thermal.and_then(|t| t.at_max_design).map(|t| t.sag_m)),
             field(&flags.join(";")),
+            m3(rep.map(|c| c.sag.shared_sigma_m)),
         ];
         out.push_str(&cells.join(","));
         out.push('\n');
