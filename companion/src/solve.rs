@@ -415,7 +415,7 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             keyframes: input.keyframes.len(),
         });
     }
-    let round = |frames: &[FrameDetections], boresight| {
+    let round = |cfg: &SolveConfig, frames: &[FrameDetections], boresight| {
         solve_round(
             input,
             cfg,
@@ -427,11 +427,18 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             start,
         )
     };
-    let first = round(&frames, UnitQuaternion::identity())?;
-    log_round("first", &first);
     if !cfg.refine_boresight {
+        let first = round(cfg, &frames, UnitQuaternion::identity())?;
+        log_round("first", &first);
         return Ok(first);
     }
+    // The bias shifts of the σ are only worked out for the round that is returned.
+    let without_bias_sigma = SolveConfig {
+        attitude_bias_in_sigma: false,
+        ..cfg.clone()
+    };
+    let first = round(&without_bias_sigma, &frames, UnitQuaternion::identity())?;
+    log_round("first", &first);
     // Second round: associate again with the boresight-corrected poses, so tracks seen from passes flown in
     // opposite directions (where an attitude bias shifts the rays apart) are joined.
     let b = first.boresight_correction;
@@ -445,12 +452,13 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             detections: f.detections.clone(),
         })
         .collect();
-    let second = round(&corrected, b);
+    let second = round(cfg, &corrected, b);
     if let Ok(s) = &second {
         log_round("second", s);
     }
     match second {
         Ok(second) if second.stats.n_associated >= first.stats.n_associated => Ok(second),
+        _ if cfg.attitude_bias_in_sigma => round(cfg, &frames, UnitQuaternion::identity()),
         _ => Ok(first),
     }
 }
