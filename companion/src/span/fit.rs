@@ -140,8 +140,12 @@ pub fn fit_span_shared(
 
     // The fits' responses to the shared errors, added to their covariances.
     let shared_cov = |f: &RobustFit| -> Matrix3<f64> {
-        let base = f.curve.params();
         let mut cov = Matrix3::zeros();
+        // The refit of the unmoved data is the reference, so the solver's stopping point cancels.
+        let Some(base) = refit_with_weights(f.curve.kind(), &obs, f, cfg).map(|c| c.params())
+        else {
+            return cov;
+        };
         for e in shared {
             let mut moved = obs.clone();
             for ((o, p), d) in moved.iter_mut().zip(points).zip(&e.shifts_m) {

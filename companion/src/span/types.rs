@@ -277,7 +277,7 @@ pub struct CurveResult {
     pub model: ModelKind,
     /// Parameters (see [`ModelKind`]).
     pub params: [f64; 3],
-    /// Parameter covariance from the point covariances (not scaled by χ²).
+    /// Parameter covariance from the point covariances and the errors the points share (not scaled by χ²).
     pub covariance: [[f64; 3]; 3],
     /// Sag readout.
     pub sag: SagReadout,
