@@ -506,29 +506,36 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         v_inv
     }
 
-    /// Point steps from the camera step.
+    /// Point steps from the camera step: `V⁻¹ (−g_p − Wᵀ δc)`, with the points' gradient `g_p` left out when
+    /// `with_gradient` is false (the response to a change elsewhere, at a converged state); `None` for a point
+    /// without a usable block.
     fn back_substitute(
         &self,
         lz: &Linearized<C, G>,
         v_inv: &[Option<Matrix3<f64>>],
         dc: &[f64],
-    ) -> Vec<Vector3<f64>> {
+        with_gradient: bool,
+    ) -> Vec<Option<Vector3<f64>>> {
         let gofs = self.n_cameras * C;
         let dg = SVector::<f64, G>::from_fn(|a, _| dc[gofs + a]);
-        let mut dp = vec![Vector3::zeros(); self.n_points];
-        for (i, d) in dp.iter_mut().enumerate() {
-            let Some(vinv) = v_inv[i] else { continue };
-            let mut b = -lz.grad_p[i];
-            for &k in &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]] {
-                let Some(l) = &lz.lin[k] else { continue };
-                let c = self.obs[k].camera;
-                let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
-                // Wᵀ δc = J_pᵀ J_c δc
-                b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
-            }
-            *d = vinv * b;
-        }
-        dp
+        (0..self.n_points)
+            .map(|i| {
+                let vinv = v_inv[i]?;
+                let mut b = if with_gradient {
+                    -lz.grad_p[i]
+                } else {
+                    Vector3::zeros()
+                };
+                for &k in &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]] {
+                    let Some(l) = &lz.lin[k] else { continue };
+                    let c = self.obs[k].camera;
+                    let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
+                    // Wᵀ δc = J_pᵀ J_c δc
+                    b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
+                }
+                Some(vinv * b)
+            })
+            .collect()
     }
 
     fn apply(
@@ -636,14 +643,13 @@ pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
     changes: &[Vec<(usize, SVector<f64, C>)>],
 ) -> Result<Vec<Vec<Option<Vector3<f64>>>>, BaError> {
     let (solver, _) = Solver::new(model, state, observations, opts)?;
-    let (n_cameras, n_points) = (solver.n_cameras, solver.n_points);
+    let n_cameras = solver.n_cameras;
     let lz = solver.linearize(state);
     let n = solver.dim();
     let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
     let mut rhs = vec![0.0; n];
     let v_inv = solver.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
     s_mat.factor().map_err(|_| BaError::Singular)?;
-    let gofs = n_cameras * C;
     let mut out = Vec::with_capacity(changes.len());
     for change in changes {
         let mut dc = vec![0.0; n];
@@ -656,22 +662,10 @@ pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
             }
         }
         s_mat.solve_in_place(&mut dc);
-        let dg = SVector::<f64, G>::from_fn(|a, _| dc[gofs + a]);
-        let shifts = (0..n_points)
-            .map(|i| {
-                let vinv = v_inv[i]?;
-                let mut b = Vector3::zeros();
-                for &k in
-                    &solver.st.by_point[solver.st.point_start[i]..solver.st.point_start[i + 1]]
-                {
-                    let Some(l) = &lz.lin[k] else { continue };
-                    let c = observations[k].camera;
-                    let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
-                    b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
-                }
-                let d = vinv * b;
-                d.iter().all(|v| v.is_finite()).then_some(d)
-            })
+        let shifts = solver
+            .back_substitute(&lz, &v_inv, &dc, false)
+            .into_iter()
+            .map(|d| d.filter(|d| d.iter().all(|v| v.is_finite())))
             .collect();
         out.push(shifts);
     }
@@ -721,7 +715,11 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             Ok(()) => {
                 let mut dc = rhs.clone();
                 s_mat.solve_in_place(&mut dc);
-                let dp = solver.back_substitute(&lz, &v_inv, &dc);
+                let dp: Vec<Vector3<f64>> = solver
+                    .back_substitute(&lz, &v_inv, &dc, true)
+                    .into_iter()
+                    .map(|d| d.unwrap_or_else(Vector3::zeros))
+                    .collect();
                 Some((dc, dp))
             }
             Err(_) => None,
