@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{DMatrix, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2};
 use sagscope_protocol::geodesy::LocalFrame;
 
 use super::solver::{SolveOutcome, SolverError, SurveySolver};
@@ -185,26 +185,26 @@ fn shared_bias_errors(spacers: &[&SpacerEstimate]) -> Vec<SharedError> {
         return Vec::new();
     };
     let l = chol.l();
+    // shift[i][p]: point p's shifts (a column per axis) for window i, zero where it has no view in it.
+    let shift: Vec<Vec<Matrix3<f64>>> = windows
+        .iter()
+        .map(|w| {
+            spacers
+                .iter()
+                .map(|s| {
+                    s.attitude_bias_shifts_m
+                        .iter()
+                        .find(|(k, _)| k == w)
+                        .map_or_else(Matrix3::zeros, |(_, m)| *m)
+                })
+                .collect()
+        })
+        .collect();
     let mut out = Vec::with_capacity(3 * n);
     for axis in 0..3 {
-        // shift[i][p]: point p's shift for window i.
-        let shift: Vec<Vec<Vector3<f64>>> = windows
-            .iter()
-            .map(|w| {
-                spacers
-                    .iter()
-                    .map(|s| {
-                        s.attitude_bias_shifts_m
-                            .iter()
-                            .find(|(k, _)| k == w)
-                            .map_or_else(Vector3::zeros, |(_, m)| m.column(axis).into_owned())
-                    })
-                    .collect()
-            })
-            .collect();
         for k in 0..n {
             let shifts_m = (0..spacers.len())
-                .map(|p| (k..n).map(|i| shift[i][p] * l[(i, k)]).sum())
+                .map(|p| (k..n).map(|i| shift[i][p].column(axis) * l[(i, k)]).sum())
                 .collect();
             out.push(SharedError { shifts_m });
         }
