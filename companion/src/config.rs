@@ -30,6 +30,7 @@
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
 //! ledger_sigma_m = 0.05     # 1σ of a ledger attachment height
+//! shared_errors_in_fit = false   # true: fit the attitude bias's shared errors with the curve (GLS)
 //! ```
 
 use std::path::Path;

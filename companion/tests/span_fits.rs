@@ -572,3 +572,78 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
         Err(SpanError::BadSharedError { .. })
     ));
 }
+
+/// With `shared_errors_in_fit` the shared errors are fitted with the curve (generalised least squares):
+/// a common rise of the spacers with the attachments fixed is told from a sag change by its shape (a sag
+/// change moves the spacers near the towers less than mid-span ones). Over 400 seeded trials of a
+/// N(0, 10 cm) rise on 2 cm of independent noise the sag comes out closer than with the shared error in
+/// the σ only, and its σ (smaller) is still honest. Without shared errors both fits are the same.
+#[test]
+fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
+    let s = paper_like();
+    let held = SpanConfig::default();
+    let gls = SpanConfig {
+        shared_errors_in_fit: true,
+        ..SpanConfig::default()
+    };
+    let attach = s.attachments(0.01);
+    let pts: Vec<SpanPoint> = stations(s.length(), 8)
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| s.point(i as u64, x, 0.02))
+        .collect();
+    let rise = SharedError {
+        shifts_m: vec![Vector3::z() * 0.10; pts.len()],
+    };
+    let a = fit_span(&pts, &attach, &held, None).unwrap();
+    let b = fit_span(&pts, &attach, &gls, None).unwrap();
+    assert!((a.sag_m.unwrap() - b.sag_m.unwrap()).abs() < 1e-9);
+    assert!((a.sigma_m.unwrap() - b.sigma_m.unwrap()).abs() < 1e-9);
+
+    let mut rng = ChaCha8Rng::seed_from_u64(2534);
+    let common = Normal::new(0.0, 0.10).unwrap();
+    let noise = Normal::new(0.0, 0.02).unwrap();
+    let truth = s.true_sag().0;
+    let (mut e_held, mut e_gls, mut z_held, mut z_gls, mut sig_gls) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let trials = 400;
+    for _ in 0..trials {
+        let up = common.sample(&mut rng);
+        let noisy: Vec<SpanPoint> = pts
+            .iter()
+            .map(|p| SpanPoint {
+                position_m: p.position_m
+                    + Vector3::new(
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng),
+                        noise.sample(&mut rng) + up,
+                    ),
+                ..*p
+            })
+            .collect();
+        let fit = |cfg: &SpanConfig| {
+            fit_span_shared(&noisy, std::slice::from_ref(&rise), &attach, cfg, None)
+                .unwrap()
+                .catenary
+                .unwrap()
+                .sag
+        };
+        let (h, g) = (fit(&held), fit(&gls));
+        e_held += (h.sag_m - truth).powi(2);
+        e_gls += (g.sag_m - truth).powi(2);
+        z_held += ((h.sag_m - truth) / h.sag_sigma_m).powi(2);
+        z_gls += ((g.sag_m - truth) / g.sag_sigma_m).powi(2);
+        sig_gls += g.sag_sigma_m;
+        assert!(g.shared_sigma_m > 0.0 && g.shared_sigma_m < g.sag_sigma_m);
+    }
+    let n = trials as f64;
+    let (e_held, e_gls) = ((e_held / n).sqrt(), (e_gls / n).sqrt());
+    let (z_held, z_gls) = ((z_held / n).sqrt(), (z_gls / n).sqrt());
+    println!(
+        "RMS sag error: {e_held:.4} m with the shared error in the σ only, {e_gls:.4} m fitted \
+         (mean σ {:.4} m); RMS error/σ {z_held:.3} and {z_gls:.3}",
+        sig_gls / n
+    );
+    assert!(e_gls < 0.8 * e_held, "{e_gls} vs {e_held}");
+    assert!((0.85..1.15).contains(&z_gls), "{z_gls}");
+    assert!((0.85..1.15).contains(&z_held), "{z_held}");
+}

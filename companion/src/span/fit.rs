@@ -1,11 +1,13 @@
 //! `fit_span`: plane, 2D frame, attachments, both curve fits, sag read-outs, flags, temperature and clearance.
 
-use nalgebra::{Matrix2, Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use super::clearance::{GroundModel, clearance};
 use super::curve::Curve;
 use super::plane::ConductorPlane;
-use super::robust::{Observation, RobustFit, catenary_seed, fit_robust, refit_with_weights};
+use super::robust::{
+    Observation, RobustFit, SharedShift, catenary_seed, fit_robust_shared, refit_with_weights,
+};
 use super::sag::{propagate, readout, sag_values};
 use super::thermal::correct_sag;
 use super::types::{
@@ -29,9 +31,11 @@ pub fn fit_span(
 }
 
 /// [`fit_span`] with errors the points share (`shared`: each one's 1σ shift of every point, e.g. one window of
-/// the attitude bias about one axis). They do not move the fit; each adds the fit's response to it,
-/// `Δθ Δθᵀ` with the converged weights held, to the curve's covariance, so the sag's σ holds what the
-/// independent point covariances cannot: a common shift of a span's spacers.
+/// the attitude bias about one axis), so that the sag's σ holds what the independent point covariances
+/// cannot: a common shift of a span's spacers. With [`SpanConfig::shared_errors_in_fit`] the curve is fitted
+/// with them (generalised least squares, [`super::robust::fit_robust_shared`]); otherwise they do not move
+/// the fit, and each adds the fit's response to it, `Δθ Δθᵀ` with the converged weights held, to the curve's
+/// covariance.
 pub fn fit_span_shared(
     points: &[SpanPoint],
     shared: &[SharedError],
@@ -118,11 +122,28 @@ pub fn fit_span_shared(
         flags.push(SpanFlag::AttachBEstimated);
     }
 
-    let parabola_fit = fit_robust(ModelKind::Parabola, &obs, None, cfg);
+    // The shared errors in the plane, for the fit (the attachments do not move).
+    let in_fit: Vec<SharedShift> = if cfg.shared_errors_in_fit {
+        shared
+            .iter()
+            .map(|e| SharedShift {
+                shifts_m: points
+                    .iter()
+                    .zip(&e.shifts_m)
+                    .map(|(p, d)| plane.to_xy(&(p.position_m + d)) - plane.to_xy(&p.position_m))
+                    .chain(std::iter::repeat(Vector2::zeros()))
+                    .take(obs.len())
+                    .collect(),
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let parabola_fit = fit_robust_shared(ModelKind::Parabola, &obs, &in_fit, None, cfg);
     let catenary_fit = parabola_fit
         .as_ref()
         .and_then(|p| catenary_seed(&p.curve))
-        .and_then(|seed| fit_robust(ModelKind::Catenary, &obs, Some(&seed), cfg));
+        .and_then(|seed| fit_robust_shared(ModelKind::Catenary, &obs, &in_fit, Some(&seed), cfg));
     if parabola_fit.is_none() {
         flags.push(SpanFlag::Insufficient);
         notes.push(format!(
@@ -172,8 +193,12 @@ pub fn fit_span_shared(
         if let Some(f) = f.as_mut()
             && !shared.is_empty()
         {
-            *part = shared_cov(f);
-            f.covariance += *part;
+            if in_fit.is_empty() {
+                *part = shared_cov(f);
+                f.covariance += *part;
+            } else {
+                *part = f.covariance - f.covariance_independent;
+            }
         }
     }
     let reported_fit = catenary_fit.as_ref().or(parabola_fit.as_ref());

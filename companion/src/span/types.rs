@@ -74,6 +74,10 @@ pub struct SpanConfig {
     /// 1σ of a ledger attachment height, metres: how far the curve may pass from the tower ledger's
     /// attachment points (design data, ground height plus attachment height above it).
     pub ledger_sigma_m: f64,
+    /// Fit the errors the spacers share ([`SharedError`]) with the curve (generalised least squares: a common
+    /// shift is told from a sag change by its shape, and weighed by its σ); otherwise they only widen the
+    /// σ, with the fit as without them.
+    pub shared_errors_in_fit: bool,
     /// Samples along the span for clearance and profiles.
     pub profile_samples: usize,
     /// Temperature correction; `None` = not requested.
@@ -92,6 +96,7 @@ impl Default for SpanConfig {
             max_lm_iterations: 100,
             min_sigma_m: 0.005,
             ledger_sigma_m: 0.05,
+            shared_errors_in_fit: false,
             profile_samples: 201,
             thermal: None,
         }
