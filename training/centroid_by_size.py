@@ -25,7 +25,8 @@ def main(model: str, test_path: str) -> None:
         ti = int(ti)
         if t["visibility"][j] < 0.9 or (t["instances"][ti] == k).sum() < 40:
             continue
-        dets = [d for d in ev.detections(cls[ti], prob[ti], 8, 48.0) if d["kept"] and d["score"] >= 0.8]
+        dets = [d for d in ev.detections(cls[ti], prob[ti], 8, 48.0, image=t["images"][ti])
+                if d["kept"] and d["score"] >= 0.8]
         best = min(dets, key=lambda q: np.hypot(q["x"] - x, q["y"] - y), default=None)
         if best is not None and np.hypot(best["x"] - x, best["y"] - y) <= 8:
             rows.append((best["x"] - x, best["y"] - y, len(best["rr"]) * ev.STRIDE**2))

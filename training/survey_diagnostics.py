@@ -95,7 +95,7 @@ def centroids(model: str, render_dir: Path) -> None:
             continue
         img = np.asarray(Image.open(render_dir / fr["file"]).convert("RGB"))[None]
         cls, prob = ev.decode(ev.run_logits(sess, img, batch=1))
-        dets = [d for d in ev.detections(cls[0], prob[0], 8, 48.0) if d["kept"] and d["score"] >= 0.8]
+        dets = [d for d in ev.detections(cls[0], prob[0], 8, 48.0, image=img[0]) if d["kept"] and d["score"] >= 0.8]
         for t in truth:
             x, y = t["centre_px"]
             best = min(dets, key=lambda q: np.hypot(q["x"] - x, q["y"] - y), default=None)

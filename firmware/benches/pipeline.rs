@@ -1,8 +1,9 @@
 //! Per-keyframe latency of the whole onboard processing on a 3840×2160 frame (decode excluded):
 //! conductor-evidence pass and tiling, tract inference over the tiles that run, decoding,
-//! connected components, touching-instance split, centroids, the R/n filter, wire detections,
-//! the Keyframe packet, envelope encoding, fragmentation and MAVLink 2 signing of every
-//! fragment. fp32 and int8 models side by side, on one thread and on all cores (the segmenter
+//! connected components, touching-instance split, centroids, the R/n filter, the centres refined
+//! by the frame's point symmetry (also timed apart: extraction with the frame less without), wire
+//! detections, the Keyframe packet, envelope encoding, fragmentation and MAVLink 2 signing of
+//! every fragment. fp32 and int8 models side by side, on one thread and on all cores (the segmenter
 //! spreads tiles over `threads` workers, each running tract single-threaded). Prints a
 //! markdown table: milliseconds per stage (median of the runs), the fraction of the frame's
 //! time spent in inference, keyframes per second and the peak resident memory (VmHWM, reset
@@ -67,6 +68,8 @@ struct Times {
     evidence_ms: f64,
     segment_ms: f64,
     extract_ms: f64,
+    /// Of `extract_ms`: the symmetry refinement (extraction with the frame less without it).
+    refine_ms: f64,
     packet_ms: f64,
 }
 
@@ -172,8 +175,12 @@ fn bench_one(path: &Path, threads: usize, runs: usize, frame: &RgbFrame) -> Opti
         times.segment_ms = t.elapsed().as_secs_f64() * 1e3;
         assert_eq!(kept as u32, seg.tiles_run);
         let t = Instant::now();
-        let (spacers, _) = extractor.extract(&seg).ok()?;
+        let (_, _) = extractor.extract(&seg).ok()?;
+        let mask_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let (spacers, _) = extractor.extract_with_image(&seg, frame).ok()?;
         times.extract_ms = t.elapsed().as_secs_f64() * 1e3;
+        times.refine_ms = (times.extract_ms - mask_ms).max(0.0);
         let t = Instant::now();
         let wire = wire_detections(&spacers);
         let keyframe = Keyframe::new(run as u32, 1_000_000, pose, &wire.detections).ok()?;
@@ -204,6 +211,7 @@ fn bench_one(path: &Path, threads: usize, runs: usize, frame: &RgbFrame) -> Opti
         evidence_ms: med(|t| t.evidence_ms),
         segment_ms: med(|t| t.segment_ms),
         extract_ms: med(|t| t.extract_ms),
+        refine_ms: med(|t| t.refine_ms),
         packet_ms: med(|t| t.packet_ms),
     };
     let hwm_mib = resident_memory()
@@ -261,7 +269,7 @@ fn main() {
     );
     println!();
     println!(
-        "| model | threads | tiles run / skipped | evidence ms | segment ms (incl. evidence) | extract ms | packet+sign ms | total ms | inference % | keyframes/s | peak RSS MiB | detections | packet B / fragments | load+plan ms |"
+        "| model | threads | tiles run / skipped | evidence ms | segment ms (incl. evidence) | extract ms (of which symmetry) | packet+sign ms | total ms | inference % | keyframes/s | peak RSS MiB | detections | packet B / fragments | load+plan ms |"
     );
     println!(
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
@@ -277,7 +285,7 @@ fn main() {
             // normalisation and logit decoding stay in, they are per-tile network work).
             let inference = (t.segment_ms - t.evidence_ms).max(0.0);
             println!(
-                "| {} | {} | {} / {} | {:.1} | {:.1} | {:.2} | {:.3} | {:.1} | {:.1} | {:.2} | {} | {} | {} / {} | {:.0} |",
+                "| {} | {} | {} / {} | {:.1} | {:.1} | {:.2} ({:.2}) | {:.3} | {:.1} | {:.1} | {:.2} | {} | {} | {} / {} | {:.0} |",
                 r.model,
                 r.threads,
                 r.tiles_run,
@@ -285,6 +293,7 @@ fn main() {
                 t.evidence_ms,
                 t.segment_ms,
                 t.extract_ms,
+                t.refine_ms,
                 t.packet_ms,
                 total,
                 100.0 * inference / total.max(1e-9),

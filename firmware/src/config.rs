@@ -18,6 +18,7 @@
 //! [spacers]
 //! filter_radius_px = 48.0
 //! min_conductor_px = 32
+//! symmetry_refine = true       # centres from the image's point symmetry (false: mask centroids)
 //! [segmenter]
 //! tile_px = 512
 //! threads = 1                  # tiles spread over this many workers
@@ -28,7 +29,7 @@
 
 use crate::keyframe::KeyframeConfig;
 use crate::segment::SegmenterConfig;
-use crate::spacers::{CentroidWeighting, ExtractConfig, SplitConfig};
+use crate::spacers::{CentroidWeighting, ExtractConfig, SplitConfig, SymmetryConfig};
 use crate::telemetry::{BufferConfig, PoseConfig};
 use crate::uplink::{SpoolConfig, UplinkConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -234,6 +235,8 @@ pub struct SpacersSection {
     pub keep_unsupported: bool,
     /// Split touching instances.
     pub split_touching: bool,
+    /// Move each centroid to the image's centre of point symmetry (`spacers::symmetry`).
+    pub symmetry_refine: bool,
 }
 
 impl Default for SpacersSection {
@@ -247,6 +250,7 @@ impl Default for SpacersSection {
             border_fraction: e.border_fraction,
             keep_unsupported: e.keep_unsupported,
             split_touching: e.split.enabled,
+            symmetry_refine: e.symmetry.enabled,
         }
     }
 }
@@ -484,6 +488,10 @@ impl OnboardConfig {
             split: SplitConfig {
                 enabled: s.split_touching,
                 ..SplitConfig::default()
+            },
+            symmetry: SymmetryConfig {
+                enabled: s.symmetry_refine,
+                ..SymmetryConfig::default()
             },
             ..ExtractConfig::default()
         }

@@ -85,6 +85,8 @@ pub struct Counters {
     pub detections_over_limit: AtomicU64,
     /// Spacer candidates removed by the conductor-support filter.
     pub detections_unsupported: AtomicU64,
+    /// Kept spacers whose centre the frame's point symmetry refined (the rest keep the mask centroid).
+    pub detections_refined: AtomicU64,
     /// Detections flagged in the border.
     pub detections_border: AtomicU64,
     /// Tiles the segmenter ran / skipped.
@@ -160,6 +162,7 @@ pub struct CountersSnapshot {
     pub detections: u64,
     pub detections_over_limit: u64,
     pub detections_unsupported: u64,
+    pub detections_refined: u64,
     pub detections_border: u64,
     pub tiles_run: u64,
     pub tiles_skipped: u64,
@@ -192,6 +195,7 @@ impl Counters {
             detections: get(&self.detections),
             detections_over_limit: get(&self.detections_over_limit),
             detections_unsupported: get(&self.detections_unsupported),
+            detections_refined: get(&self.detections_refined),
             detections_border: get(&self.detections_border),
             tiles_run: get(&self.tiles_run),
             tiles_skipped: get(&self.tiles_skipped),
@@ -582,7 +586,7 @@ impl MainLoop<'_> {
         add(&c.detect_ns, started.elapsed().as_nanos() as u64);
         add(&c.tiles_run, u64::from(seg.tiles_run));
         add(&c.tiles_skipped, u64::from(seg.tiles_skipped));
-        let (spacers, stats) = match self.extractor.extract(&seg) {
+        let (spacers, stats) = match self.extractor.extract_with_image(&seg, &frame.image) {
             Ok(r) => r,
             Err(e) => {
                 add(&c.extract_errors, 1);
@@ -591,6 +595,7 @@ impl MainLoop<'_> {
             }
         };
         add(&c.detections_unsupported, u64::from(stats.unsupported));
+        add(&c.detections_refined, u64::from(stats.refined));
         let wire = wire_detections(&spacers);
         add(&c.detections_over_limit, wire.over_limit);
         add(&c.detections_border, wire.border);

@@ -6,7 +6,7 @@
 //! overlap, so tile borders fall elsewhere than the mosaic seams) and conductor-guided skipping;
 //! detections are the onboard's own (`SpacerExtractor` on `ExtractConfig::default()`: 8-connected
 //! spacer components, the split of touching instances, P(spacer)-weighted centroid, the
-//! conductor-support filter).
+//! conductor-support filter, and the centre refined by the frame's point symmetry).
 
 use std::path::{Path, PathBuf};
 
@@ -24,14 +24,48 @@ fn load_png(path: &Path) -> RgbFrame {
     RgbFrame::new(w, h, img.into_raw()).unwrap()
 }
 
-/// Centroids (input px) of the detections the onboard keeps: its own extractor on its defaults.
-fn detect(seg: &SegmentationOutput) -> Vec<(f64, f64)> {
-    let (dets, _) = SpacerExtractor::new(ExtractConfig::default())
-        .extract(seg)
-        .expect("a consistent segmentation grid");
+fn frame() -> RgbFrame {
+    load_png(&models().join("fixtures/frame00.png"))
+}
+
+/// Centres (input px) of the detections the onboard keeps: its own extractor on its defaults, with
+/// the frame (symmetry-refined centres, as onboard) or without it (mask centroids).
+fn detect(seg: &SegmentationOutput, frame: Option<&RgbFrame>) -> Vec<(f64, f64)> {
+    let mut ex = SpacerExtractor::new(ExtractConfig::default());
+    let (dets, _) = match frame {
+        Some(f) => ex.extract_with_image(seg, f),
+        None => ex.extract(seg),
+    }
+    .expect("a consistent segmentation grid");
     dets.iter()
         .map(|d| (d.centroid_px.x, d.centroid_px.y))
         .collect()
+}
+
+/// Recall and median error (px) of detections against the truth, matched within 8 px.
+fn score(dets: &[(f64, f64)], truth: &[(f64, f64)]) -> (f64, f64) {
+    let mut errors = Vec::new();
+    let mut used = vec![false; dets.len()];
+    for &(tx, ty) in truth {
+        let best = dets
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| !used[*j])
+            .map(|(j, &(x, y))| (j, (x - tx).hypot(y - ty)))
+            .filter(|&(_, d)| d <= 8.0)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((j, d)) = best {
+            used[j] = true;
+            errors.push(d);
+        }
+    }
+    let recall = errors.len() as f64 / truth.len() as f64;
+    errors.sort_by(f64::total_cmp);
+    let median = errors
+        .get(errors.len() / 2)
+        .copied()
+        .unwrap_or(f64::INFINITY);
+    (recall, median)
 }
 
 fn truth_json() -> serde_json::Value {
@@ -58,8 +92,7 @@ fn segment(skip: bool) -> SegmentationOutput {
         ..SegmenterConfig::default()
     };
     let seg = Segmenter::load(models().join("spacer-seg-int8.onnx"), cfg).unwrap();
-    seg.segment_frame(&load_png(&models().join("fixtures/frame00.png")))
-        .unwrap()
+    seg.segment_frame(&frame()).unwrap()
 }
 
 #[test]
@@ -74,30 +107,13 @@ fn detections_match_ground_truth() {
     assert_eq!((out.out_width, out.out_height), (w / 2, h / 2));
     let truth = truth();
     assert!(truth.len() >= 5, "fixture has {} spacers", truth.len());
-    let dets = detect(&out);
-    let mut errors = Vec::new();
-    let mut used = vec![false; dets.len()];
-    for &(tx, ty) in &truth {
-        let best = dets
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| !used[*j])
-            .map(|(j, &(x, y))| (j, (x - tx).hypot(y - ty)))
-            .filter(|&(_, d)| d <= 8.0)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        if let Some((j, d)) = best {
-            used[j] = true;
-            errors.push(d);
-        }
-    }
-    let recall = errors.len() as f64 / truth.len() as f64;
-    errors.sort_by(f64::total_cmp);
-    let median = errors
-        .get(errors.len() / 2)
-        .copied()
-        .unwrap_or(f64::INFINITY);
+    let f = frame();
+    let dets = detect(&out, Some(&f));
+    let (recall, median) = score(&dets, &truth);
+    let (mask_recall, mask_median) = score(&detect(&out, None), &truth);
     eprintln!(
-        "truth {}, detections {}, recall {recall:.3}, median error {median:.3} px, tiles run {} skipped {}",
+        "truth {}, detections {}, recall {recall:.3}, median error {median:.3} px (mask centroids: \
+         recall {mask_recall:.3}, {mask_median:.3} px), tiles run {} skipped {}",
         truth.len(),
         dets.len(),
         out.tiles_run,
@@ -105,15 +121,21 @@ fn detections_match_ground_truth() {
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
     // measured on this frame (13 spacers) with the onboard's extractor: recall 0.769 (10 of 13),
-    // median error 1.97 px, 119 detections kept (on the 600-tile test set: int8 recall 83.7 %,
-    // median 1.49 px, see models/README.md). Until session 8 this test had its own simpler detector
-    // (≥ 3 conductor cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted
-    // just below the measurement (recall: one spacer of slack, 9 of 13: the graph's float parts,
-    // the depthwise convs and adds, may round differently in another CPU's kernels), so a
-    // regression of the model or of the runtime (tiling, normalisation, decoding, extraction; a
-    // broken runtime gives recall near 0) fails.
+    // median error 1.195 px with the symmetry-refined centres (session 10; mask centroids: 1.973 px),
+    // 119 detections kept (on the 600-tile test set: recall 82 %, median 0.49 px refined, 1.45 px
+    // mask, see models/README.md; this frame is a mosaic of tiles, and its seams break the symmetry of
+    // the spacers beside them). Until session 8 this test had its own simpler detector (≥ 3 conductor
+    // cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted just below the
+    // measurement (recall: one spacer of slack, 9 of 13: the graph's float parts, the depthwise convs
+    // and adds, may round differently in another CPU's kernels), so a regression of the model or of
+    // the runtime (tiling, normalisation, decoding, extraction; a broken runtime gives recall near 0)
+    // fails, and so does a refinement that stops paying.
     assert!(recall >= 9.0 / 13.0 - 1e-9, "recall {recall}");
-    assert!(median <= 2.2, "median centroid error {median} px");
+    assert!(median <= 1.5, "median centroid error {median} px");
+    assert!(
+        median < mask_median - 0.4,
+        "refined {median} px vs mask {mask_median} px"
+    );
     assert!(dets.len() <= 140, "{} detections kept", dets.len());
 }
 
@@ -125,5 +147,6 @@ fn skipping_tiles_loses_no_detection() {
         with_skip.tiles_run + with_skip.tiles_skipped,
         without.tiles_run
     );
-    assert_eq!(detect(&with_skip), detect(&without));
+    let f = frame();
+    assert_eq!(detect(&with_skip, Some(&f)), detect(&without, Some(&f)));
 }

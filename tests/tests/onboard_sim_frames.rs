@@ -1,7 +1,8 @@
 //! The onboard detection path on frames rendered by the sim: the committed models through the
 //! firmware's real segmenter (tiling, conductor-guided skipping, tract), spacer extraction
-//! (components, touching split, centroids, the R/n filter) with the onboard defaults, matched
-//! against the renderer's projected spacer centres.
+//! (components, touching split, centroids, the R/n filter, the centre refined by the frame's
+//! point symmetry) with the onboard defaults, matched against the renderer's projected spacer
+//! centres.
 //!
 //! Views: the smoke scenario's spacers seen as the survey flight sees them (≈ 13 m above the
 //! attachments, 1 m to the side, gimbal ≈ 35° down), several ground seeds and jittered poses,
@@ -130,7 +131,7 @@ fn evaluate(model: &Path, views: &[View]) -> Score {
         let seg = detector.detect(&v.frame).unwrap();
         score.tiles_run += seg.tiles_run;
         score.tiles_skipped += seg.tiles_skipped;
-        let (dets, _) = extractor.extract(&seg).unwrap();
+        let (dets, _) = extractor.extract_with_image(&seg, &v.frame).unwrap();
         // Full-frame pixels.
         let centres: Vec<(f64, f64)> = dets
             .iter()
@@ -204,14 +205,13 @@ fn onboard_detection_on_rendered_sim_frames() {
 }
 
 // Bounds from what the committed models (trained with photometric augmentation and photo
-// textures, 2026-12-13 session 3) measured here (the printout): int8 recall 33 % (4 of 12),
-// 16.0 false detections per window, mean centroid error 6.5 px; fp32 33 % (4 of 12), 16.8,
-// 6.6 px. On these survey views that is WORSE than the previous model in false detections
-// (6.8 / 7.4 per window: the new one marks spacer cells on tower lattice members and road
-// markings) and centroid error (3.8 / 3.5 px), with the same recall, although on the 600
-// held-out tiles it is far better (AP50 61 vs 40, recall 84 % vs 26 %) and the paper survey's
-// sag errors dropped (max 1.81 % → 1.02 %): the ground's association gates remove the lattice
-// detections. The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are far from met.
-const RECALL_MIN: f64 = 0.3;
+// textures, 2026-12-13 session 3) measured here (the printout). Session 10, with the centres refined
+// by the frame's point symmetry: int8 and fp32 recall 50 % (6 of 12), 16.0 / 16.75 false detections
+// per window, mean centroid error 0.83 px (max 3.6 px). With the mask centroids (sessions 3–9): recall
+// 33 % (4 of 12), mean error 6.5 / 6.6 px — the refinement brings two spacers inside the 8 px match
+// radius. The false detections are on tower lattice members and road markings; the ground's
+// association gates remove them. The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are
+// not met. Asserted with one spacer of slack.
+const RECALL_MIN: f64 = 0.4;
 const FP_PER_WINDOW_MAX: f64 = 17.5;
-const MEAN_ERR_MAX_PX: f64 = 7.0;
+const MEAN_ERR_MAX_PX: f64 = 1.5;

@@ -4,8 +4,9 @@ Post-processing mirrors the onboard pipeline (firmware, `ExtractConfig::default(
 classes and P(spacer) at stride 2 → 8-connected components of the spacer class (≥ 2 cells =
 8 px) → centroid weighted by P(spacer) over the component → false-detection filter "at least
 `filter_min_cells` conductor cells (8 = 32 px) within `filter_radius_px` (48 px) plus half the
-mask's larger bounding-box side of the centroid" → detections. Not mirrored: the onboard split
-of touching instances (rare on single tiles).
+mask's larger bounding-box side of the centroid" → each kept detection's centre moved to the
+image's centre of point symmetry (`refine_centroid`, as `firmware/src/spacers/symmetry.rs`) →
+detections. Not mirrored: the onboard split of touching instances (rare on single tiles).
 """
 
 from __future__ import annotations
@@ -73,12 +74,96 @@ def components(mask: np.ndarray):
     return comps
 
 
+# Symmetry refinement, as `firmware/src/spacers/symmetry.rs` (`SymmetryConfig::default()`).
+SYM_SEARCH_PX = 8
+SYM_RADIUS_GAIN = 1.0
+SYM_RADIUS_MARGIN_PX = 3.0
+SYM_MAX_RADIUS_PX = 48
+SYM_MIN_RADIUS_PX = 4
+SYM_FINE_STEP_PX = 0.25
+SYM_FINE_MOVES = 4
+
+
+def _half_disc(r: int) -> tuple[np.ndarray, np.ndarray]:
+    dy, dx = np.mgrid[0 : r + 1, -r : r + 1]
+    keep = ((dy > 0) | (dx > 0)) & (dx * dx + dy * dy <= r * r)
+    return dx[keep], dy[keep]
+
+
+def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
+    """The centre of point symmetry of `image` (H×W×3 u8) near (x, y): integer pixels within
+    `SYM_SEARCH_PX`, then bilinear quarter pixels and a parabola per axis; `None` where the minimum is on
+    the search square's edge or the disc does not fit (the firmware's `symmetry::refine`)."""
+    h, w = image.shape[:2]
+    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(extent_px)):
+        return None
+    cx0, cy0 = int(np.floor(x + 0.5)), int(np.floor(y + 0.5))
+    if cx0 < 0 or cy0 < 0 or cx0 >= w or cy0 >= h:
+        return None
+    s = SYM_SEARCH_PX
+    room = min(cx0, cy0, w - 1 - cx0, h - 1 - cy0) - s - 2
+    wanted = int(np.clip(np.floor(SYM_RADIUS_GAIN * extent_px + SYM_RADIUS_MARGIN_PX + 0.5), 0, SYM_MAX_RADIUS_PX))
+    r = min(wanted, room)
+    if r < max(1, SYM_MIN_RADIUS_PX):
+        return None
+    dx, dy = _half_disc(r)
+    img = image.astype(np.int64)
+    best = None
+    for oy in range(-s, s + 1):
+        for ox in range(-s, s + 1):
+            cx, cy = cx0 + ox, cy0 + oy
+            d = img[cy + dy, cx + dx] - img[cy - dy, cx - dx]
+            c = int((d * d).sum())
+            if best is None or c < best[0]:
+                best = (c, ox, oy)
+    _, ox, oy = best
+    if abs(ox) == s or abs(oy) == s:
+        return None
+    f = image.astype(np.float64)
+
+    def cost(px: float, py: float) -> float:
+        x0, y0 = np.floor(px), np.floor(py)
+        fx, fy = px - x0, py - y0
+        x0, y0 = int(x0), int(y0)
+        wts = ((1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy)
+
+        def sample(xs, ys):
+            return (wts[0] * f[ys, xs] + wts[1] * f[ys, xs + 1] + wts[2] * f[ys + 1, xs]
+                    + wts[3] * f[ys + 1, xs + 1])
+
+        d = sample(x0 + dx, y0 + dy) - sample(x0 - dx, y0 - dy)
+        return float((d * d).sum())
+
+    st = SYM_FINE_STEP_PX
+    px, py = float(cx0 + ox), float(cy0 + oy)
+
+    def grid(px, py):
+        return np.array([[cost(px + (i - 1) * st, py + (j - 1) * st) for i in range(3)] for j in range(3)])
+
+    g = grid(px, py)
+    for _ in range(SYM_FINE_MOVES):
+        j, i = np.unravel_index(np.argmin(g), g.shape)
+        if (i, j) == (1, 1):
+            break
+        px += (i - 1) * st
+        py += (j - 1) * st
+        g = grid(px, py)
+
+    def vertex(a, b, c):
+        den = a - 2 * b + c
+        return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if np.isfinite(den) and den > 0 else 0.0
+
+    return px + st * vertex(g[1, 0], g[1, 1], g[1, 2]), py + st * vertex(g[0, 1], g[1, 1], g[2, 1])
+
+
 def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, filter_radius_px: float,
-               min_cells: int = 2):
+               min_cells: int = 2, image: np.ndarray | None = None):
     """Detections of one tile: list of dicts with centroid (px), score, cells, kept flag. The
     conductor search disc has radius `filter_radius_px` plus half the mask's larger bounding-box
     side (a spacer clamps its conductors at its ends, so a near spacer's conductors lie far from
-    its centroid), as onboard (`firmware/src/spacers`)."""
+    its centroid), as onboard (`firmware/src/spacers`). With `image` (the tile) every kept
+    detection's centre is refined by the image's point symmetry (`refine_centroid`); `mask_x`,
+    `mask_y` keep the mask centroid."""
     out = []
     h, w = classes.shape
     cond_r, cond_c = np.nonzero(classes == 1)
@@ -94,8 +179,12 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
         extent = STRIDE * (1 + max(rr.max() - rr.min(), cc.max() - cc.min()))
         radius = filter_radius_px + 0.5 * extent
         n_cond = int((np.hypot(cond_x - x, cond_y - y) <= radius).sum())
-        out.append(dict(x=x, y=y, score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc,
-                        n_cond=n_cond, kept=n_cond >= filter_min_cells))
+        kept = n_cond >= filter_min_cells
+        refined = refine_centroid(image, x, y, extent) if image is not None and kept else None
+        rx, ry = refined if refined is not None else (x, y)
+        out.append(dict(x=rx, y=ry, mask_x=x, mask_y=y, refined=refined is not None,
+                        score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc, extent=extent,
+                        n_cond=n_cond, kept=kept))
     return out
 
 
@@ -119,7 +208,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
     # COCO ground truth and results.
     gt = dict(images=[], annotations=[], categories=[{"id": 1, "name": "spacer"}])
     res = []
-    errs, n_vis, n_hit, n_fp_kept, n_fp_raw = [], 0, 0, 0, 0
+    errs, errs_mask, n_vis, n_hit, n_fp_kept, n_fp_raw = [], [], 0, 0, 0, 0
     centres = test["centres"]
     visibility = test.get("visibility", np.ones(len(centres)))
     ann_id = 1
@@ -141,7 +230,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
             sel = centres[at & (visibility >= min_visibility)]
             if len(sel) and area >= min_visible_px:
                 gts.append((sel[0, 1], sel[0, 2]))
-        dets = detections(classes[i], prob[i], filter_min_cells, filter_radius_px)
+        dets = detections(classes[i], prob[i], filter_min_cells, filter_radius_px, image=images[i])
         for d in dets:
             m = np.zeros((h // STRIDE, w // STRIDE), np.uint8)
             m[d["rr"], d["cc"]] = 1
@@ -162,6 +251,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
                 used.add(best)
                 n_hit += 1
                 errs.append(bd)
+                errs_mask.append(np.hypot(kept[best]["mask_x"] - gx, kept[best]["mask_y"] - gy))
         # A kept detection that matches no visible spacer and overlaps no (cut) spacer is false.
         for j, d in enumerate(kept):
             if j in used:
@@ -181,10 +271,13 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
         ev.summarize()
         stats = [float(s) for s in ev.stats]
     errs = np.array(errs) if errs else np.array([np.nan])
+    errs_mask = np.array(errs_mask) if errs_mask else np.array([np.nan])
     return dict(
         AP=100 * stats[0], AP50=100 * stats[1], AP75=100 * stats[2], APs=100 * stats[3], APm=100 * stats[4],
         conductor_iou=float(inter / max(1, union)), spacer_cell_iou=float(spacer_iou),
         centroid_err_median_px=float(np.nanmedian(errs)), centroid_err_p95_px=float(np.nanpercentile(errs, 95)),
+        centroid_err_mask_median_px=float(np.nanmedian(errs_mask)),
+        centroid_err_mask_p95_px=float(np.nanpercentile(errs_mask, 95)),
         recall=n_hit / max(1, n_vis), visible_spacers=n_vis,
         false_per_tile_filtered=n_fp_kept / n, false_per_tile_raw=n_fp_raw / n, tiles=n,
         filter=f">= {filter_min_cells} conductor cells within {filter_radius_px} px + half the mask extent",

@@ -68,7 +68,10 @@ input channel c × s_c, same function): without it per-tensor weights cost 12 AP
 
 ## Metrics (held-out synthetic test set, pycocotools)
 Post-processing as onboard: 8-connected components of the spacer class at stride 2, centroid
-weighted by P(spacer), filter {filt}. Matching radius 8 px. Recall and centroid error count the
+weighted by P(spacer), filter {filt},
+then each kept detection's centre moved to the image's centre of point symmetry (`evaluate.refine_centroid`, the
+firmware's `spacers::symmetry`: the spacer and its sub-conductors are point-symmetric about the
+spacer's centre, the mask is not; the rows "mask centroid" are without this step). Matching radius 8 px. Recall and centroid error count the
 "visible" spacers: {visible} (a spacer cut by the tile border is whole in the overlapping tile
 onboard, and a cut mask's centroid is not the projected centre; with the ground-truth masks as
 prediction this measure gives recall 100 % and a 0.24 px median centroid error). Every spacer,
@@ -124,11 +127,22 @@ def write_model_card(models_dir: Path, m: dict) -> None:
     text += _row("conductor IoU (cells)", a["conductor_iou"], b["conductor_iou"], "—", "{:.3f}")
     text += _row("centroid error median (px)", a["centroid_err_median_px"], b["centroid_err_median_px"], "≤ 0.5", "{:.3f}")
     text += _row("centroid error p95 (px)", a["centroid_err_p95_px"], b["centroid_err_p95_px"], "—", "{:.3f}")
+    if "centroid_err_mask_median_px" in a:
+        text += _row("centroid error median, mask centroid (px)", a["centroid_err_mask_median_px"],
+                     b["centroid_err_mask_median_px"], "—", "{:.3f}")
+        text += _row("centroid error p95, mask centroid (px)", a["centroid_err_mask_p95_px"],
+                     b["centroid_err_mask_p95_px"], "—", "{:.3f}")
     text += _row("recall (%)", 100 * a["recall"], 100 * b["recall"], "≥ 98")
     text += _row("false detections / tile, filtered", a["false_per_tile_filtered"], b["false_per_tile_filtered"], "—", "{:.3f}")
     text += _row("false detections / tile, unfiltered", a["false_per_tile_raw"], b["false_per_tile_raw"], "—", "{:.3f}")
     text += f"\nint8 − fp32 AP: {b['AP'] - a['AP']:+.2f} points (target: drop ≤ 1). "
     text += f"Visible spacers in the test set: {a['visible_spacers']}, tiles: {a['tiles']}.\n"
+    if "scored" in m:
+        sc = m["scored"]
+        text += (f"Scored by `{sc['command']}` on {sc['date']} ({sc['cpu']}; the weights are the trained\n"
+                 "ones above). onnxruntime's int8 kernels differ between CPUs (AVX2's u8×s8 multiply-add\n"
+                 "saturates, AVX-512 VNNI's does not), so the int8 column moves by a few tenths of a point\n"
+                 "from one machine to another; the fp32 column does not.\n")
     bench = models_dir / "bench.md"
     text += "\n## Speed: tract vs onnxruntime\n"
     if bench.exists():

@@ -17,14 +17,21 @@
 //! further from its centroid than a fixed radius reaches: on 800 training-cover sim tiles a fixed
 //! 24 px disc dropped 56 of 193 correct detections (29 %, median area 2600 px); with the disc
 //! grown by half the extent (and the 48 px / 32 px defaults) none.
+//!
+//! With the frame at hand ([`SpacerExtractor::extract_with_image`]) every kept detection's centroid is
+//! then moved to the image's centre of point symmetry ([`symmetry`]): 1.45 → 0.44 px median error on
+//! the held-out tiles (`models/README.md`).
 
 pub mod components;
 pub mod support;
+pub mod symmetry;
 
+use crate::frame::RgbFrame;
 use crate::segment::{CLASS_SPACER, SegmentationOutput};
 pub use components::{Instance, Labeller, SplitConfig};
 use nalgebra::Vector2;
 use serde::Deserialize;
+pub use symmetry::SymmetryConfig;
 
 /// How cells are weighted in the centroid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
@@ -58,6 +65,8 @@ pub struct ExtractConfig {
     pub max_components: usize,
     /// Touching-instance split.
     pub split: SplitConfig,
+    /// Centroid refinement by the image's point symmetry (with the frame only).
+    pub symmetry: SymmetryConfig,
 }
 
 impl Default for ExtractConfig {
@@ -71,6 +80,7 @@ impl Default for ExtractConfig {
             border_fraction: 0.1,
             max_components: 4096,
             split: SplitConfig::default(),
+            symmetry: SymmetryConfig::default(),
         }
     }
 }
@@ -78,8 +88,15 @@ impl Default for ExtractConfig {
 /// One spacer detection in input-frame pixels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SpacerDetection {
-    /// Sub-pixel centroid (observed pixels; origin = centre of the top-left pixel).
+    /// Sub-pixel centre (observed pixels; origin = centre of the top-left pixel): the symmetry centre
+    /// where it was refined, else the mask centroid.
     pub centroid_px: Vector2<f64>,
+    /// The mask's weighted centroid, before any refinement.
+    pub mask_centroid_px: Vector2<f64>,
+    /// `centroid_px` is the image's symmetry centre ([`symmetry::refine`]).
+    pub refined: bool,
+    /// The mask's larger bounding-box side, input pixels.
+    pub extent_px: f64,
     /// Mask area in input pixels (cells × stride²).
     pub mask_area_px: u32,
     /// Mean `P(spacer)` over the mask, 0..=1.
@@ -111,6 +128,8 @@ pub struct ExtractStats {
     pub kept: u32,
     /// Kept detections flagged in the border.
     pub border: u32,
+    /// Kept detections whose centroid the image's symmetry refined.
+    pub refined: u32,
 }
 
 /// Why a segmentation could not be used.
@@ -131,6 +150,18 @@ pub enum ExtractError {
         classes: usize,
         /// Length of `spacer_prob`.
         probs: usize,
+    },
+    /// The frame given for the refinement is not the one segmented.
+    #[error("frame {frame_width}x{frame_height} is not the segmented {width}x{height}")]
+    FrameMismatch {
+        /// Frame width.
+        frame_width: u32,
+        /// Frame height.
+        frame_height: u32,
+        /// Segmented width.
+        width: u32,
+        /// Segmented height.
+        height: u32,
     },
 }
 
@@ -155,10 +186,36 @@ impl SpacerExtractor {
         &self.config
     }
 
-    /// All spacer detections of one segmentation, sorted by descending score.
+    /// All spacer detections of one segmentation, sorted by descending score, at their mask centroids.
     pub fn extract(
         &mut self,
         seg: &SegmentationOutput,
+    ) -> Result<(Vec<SpacerDetection>, ExtractStats), ExtractError> {
+        self.extract_inner(seg, None)
+    }
+
+    /// [`Self::extract`], each kept detection's centre then refined by the point symmetry of `frame`
+    /// (the segmented frame) when the config enables it.
+    pub fn extract_with_image(
+        &mut self,
+        seg: &SegmentationOutput,
+        frame: &RgbFrame,
+    ) -> Result<(Vec<SpacerDetection>, ExtractStats), ExtractError> {
+        if (frame.width_px, frame.height_px) != (seg.width_px, seg.height_px) {
+            return Err(ExtractError::FrameMismatch {
+                frame_width: frame.width_px,
+                frame_height: frame.height_px,
+                width: seg.width_px,
+                height: seg.height_px,
+            });
+        }
+        self.extract_inner(seg, Some(frame))
+    }
+
+    fn extract_inner(
+        &mut self,
+        seg: &SegmentationOutput,
+        frame: Option<&RgbFrame>,
     ) -> Result<(Vec<SpacerDetection>, ExtractStats), ExtractError> {
         let (w, h) = (seg.out_width as usize, seg.out_height as usize);
         let n = w.checked_mul(h);
@@ -196,9 +253,11 @@ impl SpacerExtractor {
                     stats.too_small += 1;
                     continue;
                 }
-                let (centroid_px, score) = centroid(seg, &inst, config.weighting);
-                let radius_px = config.filter_radius_px + 0.5 * extent_px(seg, &inst);
-                let support_px = support::conductor_pixels_within(seg, &centroid_px, radius_px);
+                let (mask_centroid_px, score) = centroid(seg, &inst, config.weighting);
+                let extent = extent_px(seg, &inst);
+                let radius_px = config.filter_radius_px + 0.5 * extent;
+                let support_px =
+                    support::conductor_pixels_within(seg, &mask_centroid_px, radius_px);
                 let supported = support_px >= config.min_conductor_px;
                 if !supported {
                     stats.unsupported += 1;
@@ -206,6 +265,10 @@ impl SpacerExtractor {
                         continue;
                     }
                 }
+                let symmetric = frame
+                    .and_then(|f| symmetry::refine(f, &mask_centroid_px, extent, &config.symmetry));
+                stats.refined += u32::from(symmetric.is_some());
+                let centroid_px = symmetric.unwrap_or(mask_centroid_px);
                 let in_border = support::in_border(
                     &centroid_px,
                     seg.width_px,
@@ -215,6 +278,9 @@ impl SpacerExtractor {
                 stats.border += u32::from(in_border);
                 out.push(SpacerDetection {
                     centroid_px,
+                    mask_centroid_px,
+                    refined: symmetric.is_some(),
+                    extent_px: extent,
                     mask_area_px: area_px,
                     score,
                     conductor_support_px: support_px,
