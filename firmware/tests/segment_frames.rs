@@ -121,17 +121,16 @@ fn detections_match_ground_truth() {
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
     // measured on this frame (13 spacers) with the onboard's extractor: recall 0.769 (10 of 13),
-    // median error 1.195 px with the symmetry-refined centres (session 10; mask centroids: 1.973 px),
-    // 119 detections kept (on the 600-tile test set: recall 82 %, median 0.49 px refined, 1.45 px
-    // mask, see models/README.md; this frame is a mosaic of tiles, and its seams break the symmetry of
-    // the spacers beside them). Until session 8 this test had its own simpler detector (≥ 3 conductor
+    // median error 0.490 px with the symmetry-refined centres (session 10; mask centroids: 1.973 px),
+    // 119 detections kept (on the 600-tile test set: int8 recall 84 %, median 0.47 px refined, 1.47 px
+    // mask, see models/README.md). Until session 8 this test had its own simpler detector (≥ 3 conductor
     // cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted just below the
     // measurement (recall: one spacer of slack, 9 of 13: the graph's float parts, the depthwise convs
     // and adds, may round differently in another CPU's kernels), so a regression of the model or of
     // the runtime (tiling, normalisation, decoding, extraction; a broken runtime gives recall near 0)
     // fails, and so does a refinement that stops paying.
     assert!(recall >= 9.0 / 13.0 - 1e-9, "recall {recall}");
-    assert!(median <= 1.5, "median centroid error {median} px");
+    assert!(median <= 0.8, "median centroid error {median} px");
     assert!(
         median < mask_median - 0.4,
         "refined {median} px vs mask {mask_median} px"

@@ -206,10 +206,10 @@ fn onboard_detection_on_rendered_sim_frames() {
 
 // Bounds from what the committed models (trained with photometric augmentation and photo
 // textures, 2026-12-13 session 3) measured here (the printout). Session 10, with the centres refined
-// by the frame's point symmetry: int8 and fp32 recall 50 % (6 of 12), 16.0 / 16.75 false detections
-// per window, mean centroid error 0.83 px (max 3.6 px). With the mask centroids (sessions 3–9): recall
-// 33 % (4 of 12), mean error 6.5 / 6.6 px — the refinement brings two spacers inside the 8 px match
-// radius. The false detections are on tower lattice members and road markings; the ground's
+// by the frame's point symmetry: int8 recall 50 % (6 of 12), fp32 58 % (7), 16.0 / 16.75 false
+// detections per window, mean centroid error 0.99 / 1.34 px (max 4.7 px). With the mask centroids
+// (sessions 3–9): recall 33 % (4 of 12), mean error 6.5 / 6.6 px — the refinement brings two or three
+// spacers inside the 8 px match radius. The false detections are on tower lattice members and road markings; the ground's
 // association gates remove them. The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are
 // not met. Asserted with one spacer of slack.
 const RECALL_MIN: f64 = 0.4;

@@ -78,21 +78,23 @@ def components(mask: np.ndarray):
 SYM_SEARCH_PX = 8
 SYM_RADIUS_GAIN = 1.0
 SYM_RADIUS_MARGIN_PX = 3.0
-SYM_MAX_RADIUS_PX = 48
+SYM_MAX_RADIUS_PX = 32
+SYM_COARSE_SPAN = 12
 SYM_MIN_RADIUS_PX = 4
 SYM_FINE_STEP_PX = 0.25
 SYM_FINE_MOVES = 4
 
 
-def _half_disc(r: int) -> tuple[np.ndarray, np.ndarray]:
+def _half_disc(r: int, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     dy, dx = np.mgrid[0 : r + 1, -r : r + 1]
-    keep = ((dy > 0) | (dx > 0)) & (dx * dx + dy * dy <= r * r)
+    keep = ((dy > 0) | (dx > 0)) & (dx * dx + dy * dy <= r * r) & (dy % step == 0) & (dx % step == 0)
     return dx[keep], dy[keep]
 
 
 def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     """The centre of point symmetry of `image` (H×W×3 u8) near (x, y): integer pixels within
-    `SYM_SEARCH_PX`, then bilinear quarter pixels and a parabola per axis; `None` where the minimum is on
+    `SYM_SEARCH_PX` (the disc's offsets thinned to a lattice of step R / `SYM_COARSE_SPAN`), then bilinear
+    quarter pixels with every offset and a parabola per axis; `None` where the minimum is on
     the search square's edge or the disc does not fit (the firmware's `symmetry::refine`)."""
     h, w = image.shape[:2]
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(extent_px)):
@@ -106,19 +108,20 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     r = min(wanted, room)
     if r < max(1, SYM_MIN_RADIUS_PX):
         return None
-    dx, dy = _half_disc(r)
+    cdx, cdy = _half_disc(r, max(1, r // SYM_COARSE_SPAN))
     img = image.astype(np.int64)
     best = None
     for oy in range(-s, s + 1):
         for ox in range(-s, s + 1):
             cx, cy = cx0 + ox, cy0 + oy
-            d = img[cy + dy, cx + dx] - img[cy - dy, cx - dx]
+            d = img[cy + cdy, cx + cdx] - img[cy - cdy, cx - cdx]
             c = int((d * d).sum())
             if best is None or c < best[0]:
                 best = (c, ox, oy)
     _, ox, oy = best
     if abs(ox) == s or abs(oy) == s:
         return None
+    dx, dy = _half_disc(r)
     f = image.astype(np.float64)
 
     def cost(px: float, py: float) -> float:

@@ -9,9 +9,10 @@
 //! `E(c) = Σ_d Σ_rgb (I(c + d) − I(c − d))²` over the offsets `d` of a disc of radius `R`
 //! (the mask's extent plus a margin),
 //!
-//! first on the integer pixels within `search_px` of the centroid (pixel-exact pairs), then by bilinear
-//! interpolation on a quarter-pixel grid around the best one, with a parabola through the last three
-//! costs per axis. A minimum on the edge of the search square is not a minimum: the centroid is kept.
+//! first on the integer pixels within `search_px` of the centroid (pixel-exact pairs, the disc's offsets
+//! thinned to a lattice of step `R / coarse_span` so that the search costs about the same for every
+//! size), then by bilinear interpolation on a quarter-pixel grid around the best one with every offset,
+//! and a parabola through the last three costs per axis. A minimum on the edge of the search square is not a minimum: the centroid is kept.
 //! So is it when the disc does not fit in the frame. Background clutter is not symmetric about the
 //! spacer and adds to `E` everywhere; it does not move the minimum as long as the spacer dominates
 //! the disc.
@@ -33,6 +34,8 @@ pub struct SymmetryConfig {
     pub radius_margin_px: f64,
     /// … clamped to at most this, pixels.
     pub max_radius_px: u32,
+    /// The integer search uses every `max(1, R / coarse_span)`-th offset in x and y.
+    pub coarse_span: u32,
     /// No refinement when less than this radius fits in the frame, pixels.
     pub min_radius_px: u32,
 }
@@ -44,7 +47,8 @@ impl Default for SymmetryConfig {
             search_px: 8,
             radius_gain: 1.0,
             radius_margin_px: 3.0,
-            max_radius_px: 48,
+            max_radius_px: 32,
+            coarse_span: 12,
             min_radius_px: 4,
         }
     }
@@ -86,14 +90,17 @@ pub fn refine(
     if radius < i64::from(cfg.min_radius_px.max(1)) {
         return None;
     }
-    let offsets = half_disc(radius);
     let img = Image::new(frame);
+    let step = (radius / i64::from(cfg.coarse_span.max(1))).max(1);
+    let coarse = img.pairs(&half_disc(radius, step));
+    let offsets = half_disc(radius, 1);
+    let fine = img.pairs(&offsets);
 
     // Integer pixels: pairs are exact.
     let mut best: Option<(u64, i64, i64)> = None;
     for dy in -search..=search {
         for dx in -search..=search {
-            let c = img.cost_int(cx0 + dx, cy0 + dy, &offsets);
+            let c = img.cost_int(img.at(cx0 + dx, cy0 + dy), &coarse);
             if best.is_none_or(|(b, _, _)| c < b) {
                 best = Some((c, dx, dy));
             }
@@ -113,7 +120,7 @@ pub fn refine(
                 *v = img.cost_bilinear(
                     x + (i as f64 - 1.0) * FINE_STEP_PX,
                     y + (j as f64 - 1.0) * FINE_STEP_PX,
-                    &offsets,
+                    &fine,
                 );
             }
         }
@@ -152,11 +159,11 @@ fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
-/// One offset of each ± pair within radius `r` (the pair (d, −d) counts once).
-fn half_disc(r: i64) -> Vec<(i64, i64)> {
+/// One offset of each ± pair within radius `r` (the pair (d, −d) counts once), on the lattice of `step`.
+fn half_disc(r: i64, step: i64) -> Vec<(i64, i64)> {
     let mut out = Vec::new();
-    for dy in 0..=r {
-        for dx in -r..=r {
+    for dy in (0..=r).filter(|v| v % step == 0) {
+        for dx in (-r..=r).filter(|v| v % step == 0) {
             if (dy > 0 || dx > 0) && dx * dx + dy * dy <= r * r {
                 out.push((dx, dy));
             }
@@ -180,19 +187,28 @@ impl<'a> Image<'a> {
         }
     }
 
+    /// Byte index of pixel (x, y).
     fn at(&self, x: i64, y: i64) -> usize {
         3 * (y * self.width + x) as usize
     }
 
-    /// `E` at an integer centre.
-    fn cost_int(&self, cx: i64, cy: i64, offsets: &[(i64, i64)]) -> u64 {
+    /// Byte distance of each offset.
+    fn pairs(&self, offsets: &[(i64, i64)]) -> Vec<usize> {
+        offsets
+            .iter()
+            .map(|&(dx, dy)| 3 * (dy * self.width + dx).unsigned_abs() as usize)
+            .collect()
+    }
+
+    /// `E` at the integer centre with byte index `c` (`pairs`: byte distances; each pair is `c ± d`).
+    fn cost_int(&self, c: usize, pairs: &[usize]) -> u64 {
+        let d = self.data;
         let mut sum = 0u64;
-        for &(dx, dy) in offsets {
-            let a = self.at(cx + dx, cy + dy);
-            let b = self.at(cx - dx, cy - dy);
+        for &o in pairs {
+            let (a, b) = (&d[c + o..c + o + 3], &d[c - o..c - o + 3]);
             for k in 0..3 {
-                let d = i32::from(self.data[a + k]) - i32::from(self.data[b + k]);
-                sum += (d * d) as u64;
+                let v = i32::from(a[k]) - i32::from(b[k]);
+                sum += (v * v) as u64;
             }
         }
         sum
@@ -200,7 +216,7 @@ impl<'a> Image<'a> {
 
     /// `E` at a fractional centre: both samples of a pair share the centre's fractional part, so one
     /// set of bilinear weights serves every pair.
-    fn cost_bilinear(&self, cx: f64, cy: f64, offsets: &[(i64, i64)]) -> f64 {
+    fn cost_bilinear(&self, cx: f64, cy: f64, pairs: &[usize]) -> f64 {
         let (x0, y0) = (cx.floor(), cy.floor());
         let (fx, fy) = (cx - x0, cy - y0);
         let (x0, y0) = (x0 as i64, y0 as i64);
@@ -218,11 +234,11 @@ impl<'a> Image<'a> {
                 + wts[2] * f64::from(d[i + row + k])
                 + wts[3] * f64::from(d[i + row + 3 + k])
         };
+        let c = self.at(x0, y0);
         let mut sum = 0.0;
-        for &(dx, dy) in offsets {
+        for &o in pairs {
             // c + d and c − d, each the top-left of its 2×2 neighbourhood.
-            let a = self.at(x0 + dx, y0 + dy);
-            let b = self.at(x0 - dx, y0 - dy);
+            let (a, b) = (c + o, c - o);
             for k in 0..3 {
                 let d = sample(a, k) - sample(b, k);
                 sum += d * d;
