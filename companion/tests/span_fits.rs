@@ -474,6 +474,22 @@ fn clearance_and_temperature_come_with_the_fit() {
     assert!(t.at_reference.unwrap().sag_m < r.sag_m.unwrap());
 }
 
+/// The points with independent noise on every axis and all risen by `up`.
+fn noisy_and_risen(
+    pts: &[SpanPoint],
+    rng: &mut ChaCha8Rng,
+    noise: &Normal<f64>,
+    up: f64,
+) -> Vec<SpanPoint> {
+    pts.iter()
+        .map(|p| SpanPoint {
+            position_m: p.position_m
+                + Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng) + up),
+            ..*p
+        })
+        .collect()
+}
+
 /// Errors the spacers share (a slow attitude bias moves a span's spacers together) widen the sag's σ and leave
 /// the sag alone: a 5 cm common rise of every spacer adds exactly the sag change that rise makes, in
 /// quadrature; with such rises drawn at random on top of independent point noise the reported σ is honest
@@ -528,18 +544,7 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
     let trials = 400;
     for _ in 0..trials {
         let up = common.sample(&mut rng);
-        let noisy: Vec<SpanPoint> = pts
-            .iter()
-            .map(|p| SpanPoint {
-                position_m: p.position_m
-                    + Vector3::new(
-                        noise.sample(&mut rng),
-                        noise.sample(&mut rng),
-                        noise.sample(&mut rng) + up,
-                    ),
-                ..*p
-            })
-            .collect();
+        let noisy = noisy_and_risen(&pts, &mut rng, &noise, up);
         let with = fit_span_shared(&noisy, std::slice::from_ref(&rise), &attach, &cfg, None)
             .unwrap()
             .catenary
@@ -608,18 +613,7 @@ fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
     let trials = 400;
     for _ in 0..trials {
         let up = common.sample(&mut rng);
-        let noisy: Vec<SpanPoint> = pts
-            .iter()
-            .map(|p| SpanPoint {
-                position_m: p.position_m
-                    + Vector3::new(
-                        noise.sample(&mut rng),
-                        noise.sample(&mut rng),
-                        noise.sample(&mut rng) + up,
-                    ),
-                ..*p
-            })
-            .collect();
+        let noisy = noisy_and_risen(&pts, &mut rng, &noise, up);
         let fit = |cfg: &SpanConfig| {
             fit_span_shared(&noisy, std::slice::from_ref(&rise), &attach, cfg, None)
                 .unwrap()

@@ -330,33 +330,13 @@ fn a_near_spacer_whose_conductors_lie_beyond_the_radius_keeps_its_support() {
 #[test]
 fn the_frame_symmetry_corrects_a_lopsided_mask() {
     use sagscope_firmware::frame::RgbFrame;
+    use sagscope_firmware::segment::synth::spacer_scene;
     use sagscope_firmware::spacers::ExtractError;
     let (cx, cy) = (121.3, 90.6);
     // The image: a dark bar (the spacer) with two conductors through its ends, on a brighter
     // ground with a gradient, anti-aliased.
     let (w, h) = (240u32, 180u32);
-    let mut rgb = vec![0u8; (w * h * 3) as usize];
-    for y in 0..h {
-        for x in 0..w {
-            let mut cover = 0.0;
-            for a in 0..4 {
-                for b in 0..4 {
-                    let px = f64::from(x) - 0.5 + (f64::from(a) + 0.5) / 4.0 - cx;
-                    let py = f64::from(y) - 0.5 + (f64::from(b) + 0.5) / 4.0 - cy;
-                    let bar = px.abs() < 2.0 && py.abs() < 10.0;
-                    let conductor = (py.abs() - 8.0).abs() < 1.0;
-                    if bar || conductor {
-                        cover += 1.0 / 16.0;
-                    }
-                }
-            }
-            let ground = 120.0 + 0.3 * f64::from(x) - 0.2 * f64::from(y);
-            let v = (ground * (1.0 - cover) + 30.0 * cover) as u8;
-            let i = 3 * (y * w + x) as usize;
-            rgb[i..i + 3].copy_from_slice(&[v, v, v]);
-        }
-    }
-    let frame = RgbFrame::new(w, h, rgb).unwrap();
+    let frame = spacer_scene(w, h, (cx, cy), 0.0, (2.0, 10.0), 8.0, 1e9);
     // The mask: only the upper 2/3 of the bar (its lower end missed), 4 px off in y.
     let mut seg = empty(w / STRIDE, h / STRIDE);
     ellipse(&mut seg, Vector2::new(cx, cy - 4.0), 2.5, 7.0, 0.0);

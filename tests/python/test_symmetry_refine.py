@@ -1,6 +1,6 @@
 """The evaluation's mirror of the onboard centre refinement (`training/sagseg/evaluate.py`,
 `refine_centroid`, as `firmware/src/spacers/symmetry.rs`) on the scene of the firmware's unit test
-(`finds_the_centre_of_a_symmetric_spacer_from_a_biased_start`): a tilted bar with two conductors on a
+(`finds_the_centre_of_a_symmetric_spacer_from_a_biased_start`, `segment::synth::spacer_scene`): a tilted bar with two conductors on a
 background gradient, centred at sub-pixel points, found from starts 0.5–5 px off within 0.15 px; and
 no centre where there is none (the firmware's `keeps_the_centroid_where_there_is_no_clear_centre`).
 
@@ -26,7 +26,8 @@ def scene(cx, cy, w=96, h=80):
         for sx in range(4):
             px = xs + (sx + 0.5) / 4 - 0.5 - cx
             py = ys + (sy + 0.5) / 4 - 0.5 - cy
-            u, t = 0.9 * px + 0.3 * py, -0.3 * px + 0.9 * py
+            a = np.arctan2(0.3, 0.9)
+            u, t = np.cos(a) * px + np.sin(a) * py, -np.sin(a) * px + np.cos(a) * py
             bar = (np.abs(u) < 2.0) & (np.abs(t) < 9.0)
             cond = ((np.abs(t - 6.0) < 1.0) | (np.abs(t + 6.0) < 1.0)) & (np.abs(u) < 30.0)
             cover += (bar | cond) / 16.0
@@ -45,7 +46,7 @@ def test_finds_the_symmetry_centre(cx, cy):
 
 def test_no_centre_where_there_is_none():
     img = scene(47.3, 39.6)
-    assert refine_centroid(img, 47.3 + 14.0, 39.6, 18.0) is None  # beyond the search square
+    assert refine_centroid(img, 47.3 - 4.0, 39.6 + 13.0, 18.0) is None  # beyond the search square
     assert refine_centroid(img, 5.0, 5.0, 18.0) is None  # no disc fits
     assert refine_centroid(img, -3.0, 40.0, 18.0) is None
     assert refine_centroid(img, float("nan"), 40.0, 18.0) is None

@@ -111,6 +111,54 @@ pub fn benchmark_frame(seed: u64) -> RgbFrame {
     synthetic_frame(3840, 2160, &bundles, seed)
 }
 
+/// A spacer seen square-on for tests of the centre refinement: a dark bar of half sizes `bar_half_px`
+/// (across, along) with two conductors through its ends (`conductor_offset_px` from the centre, 2 px
+/// wide, `conductor_half_len_px` long), turned by `angle_rad`, centred at the sub-pixel `centre_px`,
+/// anti-aliased by 4×4 supersampling, on a ground with a gradient (not symmetric about the centre) and a
+/// slight colour tint.
+pub fn spacer_scene(
+    width_px: u32,
+    height_px: u32,
+    centre_px: (f64, f64),
+    angle_rad: f64,
+    bar_half_px: (f64, f64),
+    conductor_offset_px: f64,
+    conductor_half_len_px: f64,
+) -> RgbFrame {
+    let (sin, cos) = angle_rad.sin_cos();
+    let mut data = vec![0u8; width_px as usize * height_px as usize * 3];
+    for y in 0..height_px {
+        for x in 0..width_px {
+            let mut cover = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let px = f64::from(x) + (f64::from(sx) + 0.5) / 4.0 - 0.5 - centre_px.0;
+                    let py = f64::from(y) + (f64::from(sy) + 0.5) / 4.0 - 0.5 - centre_px.1;
+                    // u across the bar (along the conductors), t along it.
+                    let (u, t) = (cos * px + sin * py, -sin * px + cos * py);
+                    let bar = u.abs() < bar_half_px.0 && t.abs() < bar_half_px.1;
+                    let conductor = (t.abs() - conductor_offset_px).abs() < 1.0
+                        && u.abs() < conductor_half_len_px;
+                    if bar || conductor {
+                        cover += 1.0 / 16.0;
+                    }
+                }
+            }
+            let ground = 90.0 + 0.6 * f64::from(x) + 0.2 * f64::from(y);
+            let v = ground * (1.0 - cover) + 20.0 * cover;
+            let i = 3 * (y as usize * width_px as usize + x as usize);
+            data[i] = v as u8;
+            data[i + 1] = (v * 0.9) as u8;
+            data[i + 2] = (v * 0.8) as u8;
+        }
+    }
+    RgbFrame {
+        width_px,
+        height_px,
+        data,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

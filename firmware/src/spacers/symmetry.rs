@@ -252,37 +252,17 @@ impl<'a> Image<'a> {
 mod tests {
     use super::*;
 
-    /// A frame with a point-symmetric pattern (a bar and two "conductors") centred at a sub-pixel
-    /// point, anti-aliased by supersampling, on a background gradient that is not symmetric.
+    /// A tilted bar with two conductors (`segment::synth::spacer_scene`).
     fn scene(cx: f64, cy: f64) -> RgbFrame {
-        let (w, h) = (96u32, 80u32);
-        let mut data = vec![0u8; (w * h * 3) as usize];
-        for y in 0..h {
-            for x in 0..w {
-                let mut v = 0.0;
-                for sy in 0..4 {
-                    for sx in 0..4 {
-                        let px = f64::from(x) + (f64::from(sx) + 0.5) / 4.0 - 0.5 - cx;
-                        let py = f64::from(y) + (f64::from(sy) + 0.5) / 4.0 - 0.5 - cy;
-                        // Bar across (tilted), conductors along it at ±6 px.
-                        let (u, t) = (0.9 * px + 0.3 * py, -0.3 * px + 0.9 * py);
-                        let bar = u.abs() < 2.0 && t.abs() < 9.0;
-                        let cond =
-                            ((t - 6.0).abs() < 1.0 || (t + 6.0).abs() < 1.0) && u.abs() < 30.0;
-                        if bar || cond {
-                            v += 1.0 / 16.0;
-                        }
-                    }
-                }
-                let bg = 90.0 + 0.6 * f64::from(x) + 0.2 * f64::from(y);
-                let val = bg * (1.0 - v) + 20.0 * v;
-                let i = 3 * (y * w + x) as usize;
-                data[i] = val as u8;
-                data[i + 1] = (val * 0.9) as u8;
-                data[i + 2] = (val * 0.8) as u8;
-            }
-        }
-        RgbFrame::new(w, h, data).unwrap()
+        crate::segment::synth::spacer_scene(
+            96,
+            80,
+            (cx, cy),
+            0.3f64.atan2(0.9),
+            (2.0, 9.0),
+            6.0,
+            30.0,
+        )
     }
 
     #[test]
@@ -309,8 +289,9 @@ mod tests {
     fn keeps_the_centroid_where_there_is_no_clear_centre() {
         let cfg = SymmetryConfig::default();
         let f = scene(47.3, 39.6);
-        // The spacer is beyond the search square: the minimum lands on its edge.
-        assert!(refine(&f, &Vector2::new(47.3 + 14.0, 39.6), 18.0, &cfg).is_none());
+        // The spacer is beyond the search square (across the conductors: along them, two parallel
+        // lines are symmetric about every point of their midline): the minimum lands on its edge.
+        assert!(refine(&f, &Vector2::new(47.3 - 4.0, 39.6 + 13.0), 18.0, &cfg).is_none());
         // Too near the border for any disc.
         assert!(refine(&f, &Vector2::new(5.0, 5.0), 18.0, &cfg).is_none());
         // Outside the frame, non-finite, or switched off.
