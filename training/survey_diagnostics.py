@@ -13,7 +13,13 @@ then
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
 
-`poses` needs only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
+and, with no rendering, on a survey's output folder (`report.json` and the sim's `truth.json`):
+
+    python training/survey_diagnostics.py spacers target/survey/paper
+        every estimated spacer's height error against the nearest true spacer, per span: the mean (the
+        span's common shift, what the IMU's bias makes) and the spread about it (what the centroids make)
+
+`poses` and `spacers` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: README, "Two commands".
 """
 from __future__ import annotations
@@ -105,7 +111,32 @@ def centroids(model: str, render_dir: Path) -> None:
     table(np.array(rows), n_frames // 2, [("du", 2), ("dv", 3), ("depth m", 4)])
 
 
+def spacers(out_dir: str) -> None:
+    d = Path(out_dir)
+    report = json.loads((d / "report.json").read_text())
+    truth = json.loads((d / "truth.json").read_text())
+    true_enu = np.array([sp["enu"] for s in truth["spans"] for p in s["phases"] for sp in p["spacers"]])
+    print("span   n  mean dz cm  spread cm  per spacer dz cm")
+    all_dz, spreads, means = [], [], []
+    for s in report["spans"]:
+        pts = np.array([q["position_enu_m"] for q in s["result"]["points"]])
+        if len(pts) == 0:
+            continue
+        near = true_enu[np.argmin(((pts[:, None, :2] - true_enu[None, :, :2]) ** 2).sum(axis=2), axis=1)]
+        dz = (pts[:, 2] - near[:, 2]) * 100
+        all_dz += list(dz)
+        spreads.append(dz.std())
+        means.append(dz.mean())
+        print(f"{s['span']:4d} {len(dz):3d}  {dz.mean():+9.1f}  {dz.std():9.1f}  {' '.join(f'{v:+.0f}' for v in dz)}")
+    print(f"all: mean dz {np.mean(all_dz):+.2f} cm; RMS of the span means {np.sqrt(np.mean(np.square(means))):.2f} cm; "
+          f"spread within a span: median {np.median(spreads):.2f} cm, "
+          f"RMS {np.sqrt(np.mean(np.square(spreads))):.2f} cm")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 4 or sys.argv[1] not in ("poses", "centroids"):
+    if len(sys.argv) == 3 and sys.argv[1] == "spacers":
+        spacers(sys.argv[2])
+    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids"):
+        {"poses": poses, "centroids": centroids}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
+    else:
         sys.exit(__doc__)
-    {"poses": poses, "centroids": centroids}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
