@@ -348,14 +348,13 @@ pub fn refit_with_weights(
     fit: &RobustFit,
     cfg: &SpanConfig,
 ) -> Option<Curve> {
-    let var = effective_variances(obs, Some(&fit.curve), cfg.min_sigma_m);
-    let w = Weights::Diagonal(
-        fit.robust_weight
-            .iter()
-            .zip(&var)
-            .map(|(r, v)| r / v)
-            .collect(),
-    );
+    let w = weights(
+        obs,
+        &[],
+        Some(&fit.curve),
+        &fit.robust_weight,
+        cfg.min_sigma_m,
+    )?;
     let refit = match kind {
         ModelKind::Parabola => fit_parabola_weighted(obs, &w),
         ModelKind::Catenary => fit_catenary_weighted(obs, &w, &fit.curve, cfg),

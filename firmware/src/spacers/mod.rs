@@ -19,7 +19,7 @@
 //! grown by half the extent (and the 48 px / 32 px defaults) none.
 //!
 //! With the frame at hand ([`SpacerExtractor::extract_with_image`]) every kept detection's centroid is
-//! then moved to the image's centre of point symmetry ([`symmetry`]): 1.45 → 0.44 px median error on
+//! then moved to the image's centre of point symmetry ([`symmetry`]): 1.45 → 0.46 px median error on
 //! the held-out tiles (`models/README.md`).
 
 pub mod components;
