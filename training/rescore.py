@@ -6,7 +6,7 @@ without training: for a change of the post-processing (`sagseg/evaluate.py`, mir
 Renders the held-out split with the sim (`metrics.json`'s seed and size) unless `DATA/test.npz` exists,
 evaluates `spacer-seg-fp32.onnx` and `spacer-seg-int8.onnx` and keeps everything else in `metrics.json`
 (training, quantization, hashes). Needs only onnxruntime, pycocotools, numpy and pillow
-(`tests/requirements.txt`), not torch.
+(`tests/python/requirements.txt`), not torch.
 """
 import argparse
 import datetime

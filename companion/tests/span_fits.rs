@@ -582,7 +582,8 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
 /// a common rise of the spacers with the attachments fixed is told from a sag change by its shape (a sag
 /// change moves the spacers near the towers less than mid-span ones). Over 400 seeded trials of a
 /// N(0, 10 cm) rise on 2 cm of independent noise the sag comes out closer than with the shared error in
-/// the σ only, and its σ (smaller) is still honest. Without shared errors both fits are the same.
+/// the σ only, and its σ (smaller) is still honest. A shared error of zero size leaves the fit as without
+/// one (the full-weight path against the diagonal one).
 #[test]
 fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
     let s = paper_like();
@@ -600,10 +601,14 @@ fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
     let rise = SharedError {
         shifts_m: vec![Vector3::z() * 0.10; pts.len()],
     };
+    let none = SharedError {
+        shifts_m: vec![Vector3::zeros(); pts.len()],
+    };
     let a = fit_span(&pts, &attach, &held, None).unwrap();
-    let b = fit_span(&pts, &attach, &gls, None).unwrap();
+    let b = fit_span_shared(&pts, std::slice::from_ref(&none), &attach, &gls, None).unwrap();
     assert!((a.sag_m.unwrap() - b.sag_m.unwrap()).abs() < 1e-9);
     assert!((a.sigma_m.unwrap() - b.sigma_m.unwrap()).abs() < 1e-9);
+    assert!(b.catenary.unwrap().sag.shared_sigma_m < 1e-6);
 
     let mut rng = ChaCha8Rng::seed_from_u64(2534);
     let common = Normal::new(0.0, 0.10).unwrap();

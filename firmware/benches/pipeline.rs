@@ -175,7 +175,7 @@ fn bench_one(path: &Path, threads: usize, runs: usize, frame: &RgbFrame) -> Opti
         times.segment_ms = t.elapsed().as_secs_f64() * 1e3;
         assert_eq!(kept as u32, seg.tiles_run);
         let t = Instant::now();
-        let (_, _) = extractor.extract(&seg).ok()?;
+        extractor.extract(&seg).ok()?;
         let mask_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
         let (spacers, _) = extractor.extract_with_image(&seg, frame).ok()?;

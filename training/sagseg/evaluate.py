@@ -109,7 +109,12 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     if r < max(1, SYM_MIN_RADIUS_PX):
         return None
     cdx, cdy = _half_disc(r, max(1, r // SYM_COARSE_SPAN))
-    img = image.astype(np.int64)
+    # Work on the window every sample lies in (`room` keeps it inside the image), in its coordinates.
+    m = r + s + 2
+    win = image[cy0 - m : cy0 + m + 1, cx0 - m : cx0 + m + 1]
+    ox0, oy0 = cx0 - m, cy0 - m
+    cx0, cy0 = m, m
+    img = win.astype(np.int64)
     best = None
     for oy in range(-s, s + 1):
         for ox in range(-s, s + 1):
@@ -122,7 +127,7 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     if abs(ox) == s or abs(oy) == s:
         return None
     dx, dy = _half_disc(r)
-    f = image.astype(np.float64)
+    f = win.astype(np.float64)
 
     def cost(px: float, py: float) -> float:
         x0, y0 = np.floor(px), np.floor(py)
@@ -156,7 +161,8 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
         den = a - 2 * b + c
         return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if np.isfinite(den) and den > 0 else 0.0
 
-    return px + st * vertex(g[1, 0], g[1, 1], g[1, 2]), py + st * vertex(g[0, 1], g[1, 1], g[2, 1])
+    return (ox0 + px + st * vertex(g[1, 0], g[1, 1], g[1, 2]),
+            oy0 + py + st * vertex(g[0, 1], g[1, 1], g[2, 1]))
 
 
 def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, filter_radius_px: float,

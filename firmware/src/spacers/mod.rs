@@ -95,8 +95,6 @@ pub struct SpacerDetection {
     pub mask_centroid_px: Vector2<f64>,
     /// `centroid_px` is the image's symmetry centre ([`symmetry::refine`]).
     pub refined: bool,
-    /// The mask's larger bounding-box side, input pixels.
-    pub extent_px: f64,
     /// Mask area in input pixels (cells × stride²).
     pub mask_area_px: u32,
     /// Mean `P(spacer)` over the mask, 0..=1.
@@ -280,7 +278,6 @@ impl SpacerExtractor {
                     centroid_px,
                     mask_centroid_px,
                     refined: symmetric.is_some(),
-                    extent_px: extent,
                     mask_area_px: area_px,
                     score,
                     conductor_support_px: support_px,

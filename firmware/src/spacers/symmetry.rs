@@ -68,10 +68,8 @@ pub fn refine(
     extent_px: f64,
     cfg: &SymmetryConfig,
 ) -> Option<Vector2<f64>> {
-    if !cfg.enabled || !frame.is_consistent() || !start.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    if !extent_px.is_finite() {
+    let finite = start.iter().all(|v| v.is_finite()) && extent_px.is_finite();
+    if !cfg.enabled || !frame.is_consistent() || !finite {
         return None;
     }
     let (w, h) = (i64::from(frame.width_px), i64::from(frame.height_px));
@@ -93,8 +91,7 @@ pub fn refine(
     let img = Image::new(frame);
     let step = (radius / i64::from(cfg.coarse_span.max(1))).max(1);
     let coarse = img.pairs(&half_disc(radius, step));
-    let offsets = half_disc(radius, 1);
-    let fine = img.pairs(&offsets);
+    let fine = img.pairs(&half_disc(radius, 1));
 
     // Integer pixels: pairs are exact.
     let mut best: Option<(u64, i64, i64)> = None;
@@ -113,20 +110,28 @@ pub fn refine(
 
     // Quarter pixels, interpolated.
     let (mut x, mut y) = ((cx0 + dx) as f64, (cy0 + dy) as f64);
-    let grid = |x: f64, y: f64| -> [[f64; 3]; 3] {
+    // The 3×3 costs around (x, y); after a move by (di, dj) cells the costs the old grid already holds are
+    // taken over (quarter-pixel coordinates are exact, so they are the same numbers).
+    let grid = |x: f64, y: f64, old: Option<(&[[f64; 3]; 3], usize, usize)>| -> [[f64; 3]; 3] {
         let mut g = [[0.0; 3]; 3];
         for (j, row) in g.iter_mut().enumerate() {
             for (i, v) in row.iter_mut().enumerate() {
-                *v = img.cost_bilinear(
-                    x + (i as f64 - 1.0) * FINE_STEP_PX,
-                    y + (j as f64 - 1.0) * FINE_STEP_PX,
-                    &fine,
-                );
+                let reuse = old.and_then(|(o, di, dj)| {
+                    let (oi, oj) = ((i + di).checked_sub(1)?, (j + dj).checked_sub(1)?);
+                    o.get(oj)?.get(oi).copied()
+                });
+                *v = reuse.unwrap_or_else(|| {
+                    img.cost_bilinear(
+                        x + (i as f64 - 1.0) * FINE_STEP_PX,
+                        y + (j as f64 - 1.0) * FINE_STEP_PX,
+                        &fine,
+                    )
+                });
             }
         }
         g
     };
-    let mut g = grid(x, y);
+    let mut g = grid(x, y, None);
     for _ in 0..FINE_MOVES {
         let (mut bi, mut bj) = (1, 1);
         for (j, row) in g.iter().enumerate() {
@@ -141,7 +146,7 @@ pub fn refine(
         }
         x += (bi as f64 - 1.0) * FINE_STEP_PX;
         y += (bj as f64 - 1.0) * FINE_STEP_PX;
-        g = grid(x, y);
+        g = grid(x, y, Some((&g, bi, bj)));
     }
     let ox = parabola_vertex(g[1][0], g[1][1], g[1][2]);
     let oy = parabola_vertex(g[0][1], g[1][1], g[2][1]);
