@@ -11,7 +11,9 @@ use sagscope_protocol::camera::CameraModel;
 
 use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
 use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
-use crate::ba::survey::{BiasKnots, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel};
+use crate::ba::survey::{
+    BiasKnots, PointPrior, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel,
+};
 use crate::ba::{
     BundleModel, BundleState, Observation, RobustLoss, SolverOptions, prior_responses, solve,
 };
@@ -103,6 +105,27 @@ pub struct SurveyInput {
     pub keyframes: Vec<Keyframe>,
     /// Towers in the session's ENU frame.
     pub ledger: LedgerEnu,
+    /// Points of known position seen in the keyframes (none from the onboard yet; see [`ControlPoint`]).
+    pub control_points: Vec<ControlPoint>,
+}
+
+/// A point of known position seen in keyframes: a control point, such as a conductor's attachment at a
+/// surveyed tower. The adjustment holds it to its known position (within `covariance_m2`) and its image
+/// observations tie the attitudes of the keyframes that see it to the ledger — which the spacers cannot do:
+/// a slowly varying attitude bias moves every spacer of a pass together, and only a point that does not
+/// move with it shows the bias (modelled by [`SolveConfig::attitude_bias_knot_s`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlPoint {
+    /// Name for messages (e.g. tower and phase).
+    pub name: String,
+    /// Known position, ENU metres.
+    pub position_m: Vector3<f64>,
+    /// Covariance of the known position, ENU metres² (large along an axis the ledger does not give).
+    pub covariance_m2: Matrix3<f64>,
+    /// 1σ of each image observation, pixels.
+    pub sigma_px: f64,
+    /// Observations: keyframe `seq` and the observed (distorted) pixel.
+    pub observations: Vec<(u32, Vector2<f64>)>,
 }
 
 /// Loss applied to reprojection residuals.
@@ -306,6 +329,10 @@ pub struct SolveStats {
     pub final_cost: f64,
     /// RMS reprojection error of all kept observations, pixels.
     pub reprojection_rms_px: f64,
+    /// Control-point observations kept in the adjustment ([`SurveyInput::control_points`]).
+    pub n_control_observations: usize,
+    /// RMS reprojection error of the kept control-point observations, pixels (NaN without any).
+    pub control_rms_px: f64,
     /// A-posteriori variance factor (2·cost / redundancy).
     pub variance_factor: f64,
     /// Wall time of the whole solve, seconds.
@@ -364,6 +391,14 @@ pub enum SolveError {
     NoTracks {
         /// Tracks rejected.
         rejected: usize,
+    },
+    /// A control point's position, covariance, σ or observation is not usable.
+    #[error("control point {name:?}: invalid {what}")]
+    InvalidControlPoint {
+        /// Its name.
+        name: String,
+        /// Which field.
+        what: &'static str,
     },
     /// A configuration value is not usable.
     #[error("bad configuration value {name}")]
@@ -556,6 +591,7 @@ pub fn adjustment_model<'a>(
         refine_calibration: cfg.refine_calibration,
         refine_focal: cfg.refine_focal,
         bias,
+        point_priors: Vec::new(),
     };
     (model, cameras)
 }
@@ -753,6 +789,19 @@ fn solve_round(
         .iter()
         .flat_map(|t| t.1.iter().map(|m| m.0))
         .collect();
+    // Keyframes that see a control point take part too: they tie the attitude bias to the ledger.
+    let frame_of_seq: std::collections::HashMap<u32, usize> = order
+        .iter()
+        .enumerate()
+        .map(|(f, &k)| (input.keyframes[k].seq, f))
+        .collect();
+    used_frames.extend(
+        input
+            .control_points
+            .iter()
+            .flat_map(|c| c.observations.iter())
+            .filter_map(|(seq, _)| frame_of_seq.get(seq).copied()),
+    );
     used_frames.sort_unstable();
     used_frames.dedup();
     // Cameras ordered along the line keep the reduced camera system banded even when passes fly back and forth.
@@ -783,18 +832,47 @@ fn solve_round(
             obs_member.push((f, d));
         }
     }
-    let (model, cameras) = adjustment_model(
+    // Control points follow the tracks (points `n_tracks..`), held to their known positions.
+    let n_tracks = tracks.len();
+    for (i, c) in input.control_points.iter().enumerate() {
+        for (seq, px) in &c.observations {
+            let Some(&f) = frame_of_seq.get(seq) else {
+                continue;
+            };
+            observations.push(Observation {
+                camera: cam_of_frame[&f],
+                point: n_tracks + i,
+                observed: *px,
+                sigma_scale: c.sigma_px / cfg.sigma_centroid_px,
+            });
+            obs_member.push((f, usize::MAX));
+        }
+    }
+    let (mut model, cameras) = adjustment_model(
         camera,
         cfg,
         used_frames.iter().map(|&f| &input.keyframes[order[f]]),
     );
+    model.point_priors = (0..n_tracks)
+        .map(|_| None)
+        .chain(
+            input
+                .control_points
+                .iter()
+                .map(|c| PointPrior::new(c.position_m, &c.covariance_m2)),
+        )
+        .collect();
     let mut state = BundleState {
         cameras,
         global: SurveyGlobal {
             boresight: init_boresight,
             ..SurveyGlobal::from_camera(&camera)
         },
-        points: tracks.iter().map(|t| t.2).collect(),
+        points: tracks
+            .iter()
+            .map(|t| t.2)
+            .chain(input.control_points.iter().map(|c| c.position_m))
+            .collect(),
     };
     let loss = match cfg.loss {
         LossKind::Squared => RobustLoss::Squared,
@@ -822,7 +900,7 @@ fn solve_round(
                 .is_some_and(|r| r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px)
         })
         .collect();
-    let mut per_point = vec![0usize; tracks.len()];
+    let mut per_point = vec![0usize; state.points.len()];
     for (o, k) in observations.iter().zip(&keep) {
         if *k {
             per_point[o.point] += 1;
@@ -831,13 +909,13 @@ fn solve_round(
     let kept_obs: Vec<Observation> = observations
         .iter()
         .zip(&keep)
-        .filter(|(o, k)| **k && per_point[o.point] >= cfg.min_views)
+        .filter(|(o, k)| **k && (o.point >= n_tracks || per_point[o.point] >= cfg.min_views))
         .map(|(o, _)| *o)
         .collect();
     let kept_member: Vec<(usize, usize)> = obs_member
         .iter()
         .zip(observations.iter().zip(&keep))
-        .filter(|(_, (o, k))| **k && per_point[o.point] >= cfg.min_views)
+        .filter(|(_, (o, k))| **k && (o.point >= n_tracks || per_point[o.point] >= cfg.min_views))
         .map(|(m, _)| *m)
         .collect();
     if kept_obs.is_empty() {
@@ -874,7 +952,22 @@ fn solve_round(
     let mut sq = vec![0.0f64; tracks.len()];
     let mut members: Vec<Vec<(u32, usize)>> = vec![Vec::new(); tracks.len()];
     let mut total_sq = 0.0;
+    let (mut n_control, mut control_sq) = (0usize, 0.0f64);
     for (o, &(f, d)) in kept_obs.iter().zip(&kept_member) {
+        if o.point >= n_tracks {
+            let r = model
+                .residual(
+                    o,
+                    &state.cameras[o.camera],
+                    &state.global,
+                    &state.points[o.point],
+                )
+                .map(|r| (r * cfg.sigma_centroid_px * o.sigma_scale).norm_squared())
+                .unwrap_or(f64::NAN);
+            n_control += 1;
+            control_sq += r;
+            continue;
+        }
         let r = model
             .residual(
                 o,
@@ -937,9 +1030,9 @@ fn solve_round(
             world_from_camera: c.world_from_camera * model.camera_boresight(i, &state.global),
         })
         .collect();
-    let n_obs = kept_obs.len();
+    let n_obs = kept_obs.len() - n_control;
     let n_free_global = model.global_free().iter().filter(|f| **f).count();
-    let redundancy = (2 * n_obs + 6 * used_frames.len() + 6) as f64
+    let redundancy = (2 * (n_obs + n_control) + 6 * used_frames.len() + 6) as f64
         - (6 * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
     let stats = SolveStats {
         n_keyframes: input.keyframes.len(),
@@ -952,6 +1045,12 @@ fn solve_round(
         initial_cost: first.initial_cost,
         final_cost: second.final_cost,
         reprojection_rms_px: (total_sq / n_obs as f64).sqrt(),
+        n_control_observations: n_control,
+        control_rms_px: if n_control > 0 {
+            (control_sq / n_control as f64).sqrt()
+        } else {
+            f64::NAN
+        },
         variance_factor: if redundancy > 0.0 {
             2.0 * second.final_cost / redundancy
         } else {
@@ -1115,6 +1214,26 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
             .all(|v| v.is_finite() && *v > 0.0)
         {
             return Err(bad("sigma_attitude_rad"));
+        }
+    }
+    for c in &input.control_points {
+        let bad = |what| SolveError::InvalidControlPoint {
+            name: c.name.clone(),
+            what,
+        };
+        if PointPrior::new(c.position_m, &c.covariance_m2).is_none() {
+            return Err(bad("position or covariance (finite, positive definite)"));
+        }
+        if !(c.sigma_px.is_finite() && c.sigma_px > 0.0) {
+            return Err(bad("sigma_px"));
+        }
+        for (seq, px) in &c.observations {
+            if seqs.binary_search(seq).is_err() {
+                return Err(bad("observation (no keyframe with its seq)"));
+            }
+            if !px.iter().all(|v| v.is_finite()) {
+                return Err(bad("observation pixel"));
+            }
         }
     }
     Ok(())

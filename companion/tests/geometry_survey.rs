@@ -318,6 +318,9 @@ fn forward_oblique_pass() -> SceneParams {
         poor_share: 0.0,
         poor_score: 0.75,
         poor_sigma_px: 4.0,
+        attitude_bias_wander_rad: Vector3::zeros(),
+        attitude_bias_wander_period_s: 240.0,
+        control_sigma_px: None,
         seed: 17,
     }
 }
@@ -630,4 +633,134 @@ fn the_attitude_bias_shift_in_the_sigma_is_what_a_turned_window_does() {
         largest(false)
     );
     assert!(largest(true) > 0.02 && largest(false) < 0.3 * largest(true));
+}
+
+/// The out-and-back forward-oblique pass of the paper scenario with a slowly wandering attitude bias (0.5° per
+/// axis, period 240 s) on top of `white_deg` of white attitude noise, reported σ √(white² + 0.5²); control
+/// points at the attachments (observed with `control_px`) when asked for.
+fn wandering_bias_scene(
+    white_deg: f64,
+    wander_deg: f64,
+    control_px: Option<f64>,
+) -> geometry_scene::Scene {
+    let p = SceneParams {
+        passes_m: vec![1.5, -1.5],
+        sigma_attitude_rad: white_deg.to_radians(),
+        attitude_bias_wander_rad: Vector3::repeat(wander_deg.to_radians()),
+        attitude_bias_wander_period_s: 240.0,
+        control_sigma_px: control_px,
+        ..forward_oblique_pass()
+    };
+    let mut scene = generate(&p);
+    let reported = (white_deg * white_deg + 0.25).sqrt().to_radians();
+    for k in &mut scene.input.keyframes {
+        k.sigma_attitude_rad = Vector3::repeat(reported);
+    }
+    scene
+}
+
+/// RMS vertical error of the recovered spacers of a wandering-bias scene, metres (each against the nearest true
+/// spacer; one spacer missed or split in two is allowed: under 0.5° of white attitude noise one is).
+fn wandering_bias_rms(scene: &geometry_scene::Scene, knots: bool) -> (f64, SurveySolution) {
+    let cfg = SolveConfig {
+        attitude_bias_knot_s: if knots { 30.0 } else { 0.0 },
+        sigma_attitude_bias_deg: 0.5,
+        attitude_bias_tau_s: 120.0,
+        ..survey_solve().to_config()
+    };
+    let sol = solve_survey(&scene.input, &cfg).unwrap();
+    assert!(
+        sol.spacers.len().abs_diff(scene.truth.len()) <= 1,
+        "{} spacers of {}",
+        sol.spacers.len(),
+        scene.truth.len()
+    );
+    let m = matches(&sol, &scene.truth);
+    let rms = (m
+        .iter()
+        .map(|&(i, j, _)| (sol.spacers[i].position_m.z - scene.truth[j].2.z).powi(2))
+        .sum::<f64>()
+        / m.len() as f64)
+        .sqrt();
+    (rms, sol)
+}
+
+/// Control points (`SurveyInput::control_points`): the attachments at the towers, known to 5 cm along the line,
+/// 2 cm in height and 30 cm across, observed with a 1.5 px σ wherever a keyframe sees them (seven keyframes per
+/// tower and pass). The adjustment keeps their observations and holds them: the observations' residual stays
+/// within their σ. Bad control points are clear errors.
+#[test]
+fn control_points_are_held_and_bad_ones_are_errors() {
+    let scene = wandering_bias_scene(0.05, 0.5, Some(1.5));
+    let n_obs: usize = scene
+        .input
+        .control_points
+        .iter()
+        .map(|c| c.observations.len())
+        .sum();
+    assert_eq!(scene.input.control_points.len(), 4);
+    assert!(n_obs >= 40, "{n_obs} control observations");
+    let (_, sol) = wandering_bias_rms(&scene, true);
+    println!(
+        "control observations {} of {n_obs} kept, RMS {:.2} px",
+        sol.stats.n_control_observations, sol.stats.control_rms_px
+    );
+    assert_eq!(sol.stats.n_control_observations, n_obs);
+    assert!(
+        sol.stats.control_rms_px < 1.5,
+        "{}",
+        sol.stats.control_rms_px
+    );
+    let (_, plain) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), true);
+    assert_eq!(plain.stats.n_control_observations, 0);
+    assert!(plain.stats.control_rms_px.is_nan());
+    // Bad input.
+    let bad = |edit: &dyn Fn(&mut sagscope_companion::solve::ControlPoint)| {
+        let mut input = scene.input.clone();
+        edit(&mut input.control_points[1]);
+        solve_survey(&input, &survey_solve().to_config()).unwrap_err()
+    };
+    let is_control_error = |e: SolveError| matches!(e, SolveError::InvalidControlPoint { ref name, .. } if name == "T2/M");
+    assert!(is_control_error(bad(&|c| c.position_m.x = f64::NAN)));
+    assert!(is_control_error(bad(&|c| c.covariance_m2[(2, 2)] = -1.0)));
+    assert!(is_control_error(bad(&|c| c.sigma_px = 0.0)));
+    assert!(is_control_error(bad(&|c| c.observations[0].0 = 999_999)));
+    assert!(is_control_error(bad(
+        &|c| c.observations[0].1.y = f64::INFINITY
+    )));
+}
+
+/// What a wandering attitude bias does to the spacers, and what holds it (seeded, measured): under 0.05° of
+/// white attitude noise the bias knots (`attitude_bias_knot_s` 30 s, σ 0.5°, τ 120 s) estimate it from the
+/// spacers of the two passes and halve the height error (2.3 → 1.1 cm RMS), control points adding nothing.
+/// Under the harsh IMU's 0.5° of white noise the bias nearly triples the error of the white noise alone (1.9 →
+/// 5.5 cm RMS), and neither the knots nor control points at every tower — even observed to 0.3 px — bring it
+/// back (5.5–5.9 cm): the few keyframes that see an attachment pin their own attitude, but telling the bias
+/// from 0.5° of white noise takes many keyframes, and the rest see no known point. Known points at the towers
+/// are not what the harsh scenario needs; a test to change when something does.
+#[test]
+fn a_wandering_bias_under_white_attitude_noise() {
+    // Quiet IMU: the knots hold the bias.
+    let (none, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), false);
+    let (knots, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), true);
+    let (both, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, Some(1.5)), true);
+    println!("white 0.05°: RMS dU {none:.4} m, knots {knots:.4} m, knots + control {both:.4} m");
+    assert!(knots < 0.6 * none, "{knots} vs {none}");
+    assert!((both - knots).abs() < 0.2 * knots, "{both} vs {knots}");
+    // Harsh IMU: nothing here holds it.
+    let (white_only, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.0, None), false);
+    let (biased, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, None), false);
+    let (knots, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, None), true);
+    let (control, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, Some(0.3)), true);
+    println!(
+        "white 0.5°: RMS dU {white_only:.4} m without the bias, {biased:.4} m with it, knots {knots:.4} m, \
+         knots + control (0.3 px) {control:.4} m"
+    );
+    assert!(biased > 2.0 * white_only, "{biased} vs {white_only}");
+    for (what, rms) in [("knots", knots), ("knots + control", control)] {
+        assert!(
+            rms > 0.8 * biased,
+            "{what} {rms} vs {biased}: the bias is held now; update the doc"
+        );
+    }
 }

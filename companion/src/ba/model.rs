@@ -76,6 +76,12 @@ pub trait BundleModel<const C: usize, const G: usize> {
         None
     }
 
+    /// Prior on point `index`, if any: a point whose position is known (a control point, e.g. a conductor's
+    /// attachment at a surveyed tower) constrains the cameras that see it.
+    fn point_prior(&self, _index: usize, _point: &Vector3<f64>) -> Option<Prior<3>> {
+        None
+    }
+
     /// Prior on the global block, if any.
     fn global_prior(&self, _global: &Self::Global) -> Option<Prior<G>> {
         None

@@ -301,6 +301,11 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 total += 0.5 * p.residual.norm_squared();
             }
         }
+        for (i, x) in s.points.iter().enumerate() {
+            if let Some(p) = self.model.point_prior(i, x) {
+                total += 0.5 * p.residual.norm_squared();
+            }
+        }
         if let Some(p) = self.model.global_prior(&s.global) {
             total += 0.5 * p.residual.norm_squared();
         }
@@ -370,6 +375,12 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 for a in 0..C {
                     lz.grad_c[c * C + a] += g[a];
                 }
+            }
+        }
+        for (i, x) in s.points.iter().enumerate() {
+            if let Some(p) = self.model.point_prior(i, x) {
+                lz.v_blocks[i] += p.jacobian.transpose() * p.jacobian;
+                lz.grad_p[i] += p.jacobian.transpose() * p.residual;
             }
         }
         if let Some(mut p) = self.model.global_prior(&s.global) {

@@ -95,6 +95,36 @@ pub struct PosePrior {
     pub time_s: f64,
 }
 
+/// Prior on a point whose position is known (a control point): mean and the whitening `S` with
+/// `Sᵀ S = Σ⁻¹`, so the prior residual is `S (X − mean)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointPrior {
+    /// Known position, ENU metres.
+    pub position_m: Vector3<f64>,
+    /// Whitening of its covariance (upper triangular, `Sᵀ S = Σ⁻¹`).
+    pub whitening: Matrix3<f64>,
+}
+
+impl PointPrior {
+    /// The prior of a point known to `covariance_m2` (ENU metres²); `None` when that is not symmetric
+    /// positive definite or a value is not finite.
+    pub fn new(position_m: Vector3<f64>, covariance_m2: &Matrix3<f64>) -> Option<Self> {
+        if !position_m
+            .iter()
+            .chain(covariance_m2.iter())
+            .all(|v| v.is_finite())
+        {
+            return None;
+        }
+        let info = covariance_m2.cholesky()?.inverse();
+        let whitening = info.cholesky()?.l().transpose();
+        whitening.iter().all(|v| v.is_finite()).then_some(Self {
+            position_m,
+            whitening,
+        })
+    }
+}
+
 /// The slowly varying attitude bias: knots every `knot_s` seconds from `start_s`, a first-order Gauss–Markov
 /// prior (σ per axis, correlation time) between consecutive knots.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -166,6 +196,9 @@ pub struct SurveyModel {
     pub refine_focal: bool,
     /// The slowly varying attitude bias, when modelled.
     pub bias: Option<BiasKnots>,
+    /// Priors of the points with a known position (control points), by point index; points beyond the list
+    /// have none.
+    pub point_priors: Vec<Option<PointPrior>>,
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -307,6 +340,14 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         })
     }
 
+    fn point_prior(&self, index: usize, point: &Vector3<f64>) -> Option<Prior<3>> {
+        let p = self.point_priors.get(index).copied().flatten()?;
+        Some(Prior {
+            residual: p.whitening * (point - p.position_m),
+            jacobian: p.whitening,
+        })
+    }
+
     fn camera_plus(&self, cam: &SurveyCamera, delta: &SVector<f64, 6>) -> SurveyCamera {
         SurveyCamera {
             world_from_camera: cam.world_from_camera * exp(delta.fixed_rows::<3>(0).into_owned()),
@@ -439,6 +480,7 @@ mod tests {
             refine_focal: false,
             // Knots at 0, 60, 120 s: the keyframe at 75 s lies between the second and the third.
             bias: BiasKnots::covering(0.0, 120.0, 60.0, 0.002, 120.0),
+            point_priors: Vec::new(),
         };
         let obs = Observation {
             camera: 0,
@@ -611,5 +653,26 @@ mod tests {
             m.linearize(&obs, &cam, &g, &Vector3::new(f64::NAN, 0.0, 0.0))
                 .is_none()
         );
+    }
+
+    #[test]
+    fn a_point_prior_whitens_by_its_covariance() {
+        let cov = Matrix3::new(0.04, 0.01, 0.0, 0.01, 0.09, 0.001, 0.0, 0.001, 0.0004);
+        let mean = Vector3::new(1.0, -2.0, 30.0);
+        let p = PointPrior::new(mean, &cov).unwrap();
+        let info = cov.try_inverse().unwrap();
+        assert!((p.whitening.transpose() * p.whitening - info).norm() < 1e-6 * info.norm());
+        // Its residual's squared norm is the Mahalanobis distance.
+        let mut model = setup().0;
+        model.point_priors = vec![None, Some(p)];
+        let x = mean + Vector3::new(0.1, -0.05, 0.01);
+        let r = model.point_prior(1, &x).unwrap();
+        let d = x - mean;
+        assert!((r.residual.norm_squared() - d.dot(&(info * d))).abs() < 1e-9);
+        assert!(model.point_prior(0, &x).is_none() && model.point_prior(2, &x).is_none());
+        // Not a covariance: no prior.
+        assert!(PointPrior::new(mean, &Matrix3::from_diagonal_element(-1.0)).is_none());
+        assert!(PointPrior::new(mean, &Matrix3::from_diagonal_element(f64::NAN)).is_none());
+        assert!(PointPrior::new(Vector3::new(f64::INFINITY, 0.0, 0.0), &cov).is_none());
     }
 }

@@ -51,6 +51,7 @@ impl SurveySolver for PipelineSolver {
             boresight: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
             keyframes: solve_keyframes(keyframes),
             ledger: ledger.clone(),
+            control_points: Vec::new(),
         };
         let solution = solve_survey(&input, &self.solve).map_err(|e| SolverError(e.to_string()))?;
         let ground = match &self.terrain_csv {

@@ -7,7 +7,9 @@
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use sagscope_companion::ledger::{LedgerEnu, TowerEnu};
-use sagscope_companion::solve::{Detection, FixType, Keyframe, SurveyInput, detection_flags};
+use sagscope_companion::solve::{
+    ControlPoint, Detection, FixType, Keyframe, SurveyInput, detection_flags,
+};
 use sagscope_protocol::camera::CameraModel;
 
 /// SplitMix64 with Box–Muller: small, seeded, reproducible.
@@ -68,6 +70,14 @@ pub struct SceneParams {
     pub poor_share: f64,
     pub poor_score: f64,
     pub poor_sigma_px: f64,
+    /// Amplitude per camera axis of a slow wander of the attitude bias (on top of the constant and the
+    /// drift): `a · sin(2π t / period + φ)`, φ = 0, 2.1, 4.2 rad for x, y, z; radians (0: none).
+    pub attitude_bias_wander_rad: Vector3<f64>,
+    /// Period of that wander, seconds.
+    pub attitude_bias_wander_period_s: f64,
+    /// When set, every phase's attachment at every tower is a control point (`SurveyInput::control_points`),
+    /// observed in each keyframe that sees it with this σ, pixels.
+    pub control_sigma_px: Option<f64>,
     pub seed: u64,
 }
 
@@ -100,6 +110,9 @@ impl SceneParams {
             poor_share: 0.0,
             poor_score: 0.75,
             poor_sigma_px: 4.0,
+            attitude_bias_wander_rad: Vector3::zeros(),
+            attitude_bias_wander_period_s: 240.0,
+            control_sigma_px: None,
             seed: 7,
         }
     }
@@ -166,6 +179,23 @@ pub fn generate(p: &SceneParams) -> Scene {
             }
         }
     }
+    // Attachments: (tower, phase) → position; control points when asked for.
+    let attachments: Vec<(String, Vector3<f64>)> = (0..=p.spans)
+        .flat_map(|i| {
+            p.phase_offsets_m
+                .iter()
+                .zip(&p.phase_names)
+                .map(move |(off, name)| {
+                    (
+                        format!("T{}/{name}", i + 1),
+                        Vector3::new(i as f64 * p.span_length_m, -off, p.attach_height_m),
+                    )
+                })
+        })
+        .collect();
+    let mut control_obs: Vec<Vec<(u32, Vector2<f64>)>> = vec![Vec::new(); attachments.len()];
+    // Its own stream: the scene with control points is the scene without them, plus those.
+    let mut control_rng = Rng::new(p.seed ^ 0xC0_47_20_1C);
     let total_m = p.spans as f64 * p.span_length_m;
     let mut keyframes = Vec::new();
     let mut true_attitudes = Vec::new();
@@ -180,8 +210,15 @@ pub fn generate(p: &SceneParams) -> Scene {
             let small =
                 Vector3::new(rng.normal(), rng.normal(), rng.normal()) * p.sigma_attitude_rad;
             let truth_q = camera_attitude(east, p.gimbal_pitch_deg);
+            let t_s = t_us as f64 * 1e-6;
+            let w = std::f64::consts::TAU * t_s / p.attitude_bias_wander_period_s;
+            let wander = p.attitude_bias_wander_rad.component_mul(&Vector3::new(
+                w.sin(),
+                (w + 2.1).sin(),
+                (w + 4.2).sin(),
+            ));
             let bias = UnitQuaternion::from_scaled_axis(
-                p.attitude_bias_rad + p.attitude_bias_drift_rad_s * (t_us as f64 * 1e-6),
+                p.attitude_bias_rad + p.attitude_bias_drift_rad_s * t_s + wander,
             );
             let reported_q = truth_q * bias * UnitQuaternion::from_scaled_axis(small);
             let reported_c = centre
@@ -249,6 +286,19 @@ pub fn generate(p: &SceneParams) -> Scene {
                     });
                 }
             }
+            if let Some(sigma) = p.control_sigma_px {
+                for (k, (_, x)) in attachments.iter().enumerate() {
+                    let pc = truth_q.inverse_transform_vector(&(x - centre));
+                    let in_view = camera
+                        .pinhole(&pc)
+                        .is_some_and(|ideal| camera.contains(ideal));
+                    if let Some(px) = camera.project(&pc).filter(|_| in_view) {
+                        let noisy =
+                            px + Vector2::new(control_rng.normal(), control_rng.normal()) * sigma;
+                        control_obs[k].push((seq, noisy));
+                    }
+                }
+            }
             // Shuffle the order so association cannot rely on it.
             for k in (1..detections.len()).rev() {
                 let j = (rng.next_u64() % (k as u64 + 1)) as usize;
@@ -274,6 +324,23 @@ pub fn generate(p: &SceneParams) -> Scene {
             boresight: UnitQuaternion::identity(),
             keyframes,
             ledger,
+            control_points: match p.control_sigma_px {
+                Some(sigma_px) => attachments
+                    .into_iter()
+                    .zip(control_obs)
+                    .map(|((name, position_m), observations)| ControlPoint {
+                        name,
+                        position_m,
+                        // Along the line and in height as a tower survey gives them; across less well.
+                        covariance_m2: Matrix3::from_diagonal(
+                            &Vector3::new(0.05, 0.3, 0.02).map(|s| s * s),
+                        ),
+                        sigma_px,
+                        observations,
+                    })
+                    .collect(),
+                None => Vec::new(),
+            },
         },
         truth,
         true_attitudes,
