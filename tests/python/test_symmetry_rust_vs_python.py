@@ -27,21 +27,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "training"))
 from sagseg.evaluate import refine_centroid  # noqa: E402
 
-from conftest import target_dir  # noqa: E402
-
 FIXTURES = ROOT / "models" / "fixtures"
-
-
-@pytest.fixture(scope="module")
-def refine_bin():
-    subprocess.run(
-        ["cargo", "build", "--quiet", "-p", "sagscope-firmware", "--example", "symmetry_refine"],
-        cwd=ROOT,
-        check=True,
-    )
-    path = target_dir() / "debug" / "examples" / "symmetry_refine"
-    assert path.exists(), path
-    return path
 
 
 def starts():
@@ -68,11 +54,11 @@ def run_rust(binary, frame, pts):
     return [None if ln == "none" else tuple(float(v) for v in ln.split()) for ln in lines]
 
 
-def test_rust_and_python_find_the_same_centres(refine_bin):
+def test_rust_and_python_find_the_same_centres(symmetry_refine_bin):
     frame = FIXTURES / "frame00.png"
     image = np.asarray(Image.open(frame).convert("RGB"))
     pts = starts()
-    rust = run_rust(refine_bin, frame, pts)
+    rust = run_rust(symmetry_refine_bin, frame, pts)
     n_found, gains = 0, []
     for (x, y, e, truth), r in zip(pts, rust):
         # Parsed back from the 6 decimals the Rust side was given.
