@@ -113,7 +113,9 @@ pub struct SurveyInput {
 /// surveyed tower. The adjustment holds it to its known position (within `covariance_m2`) and its image
 /// observations tie the attitudes of the keyframes that see it to the ledger — which the spacers cannot do:
 /// a slowly varying attitude bias moves every spacer of a pass together, and only a point that does not
-/// move with it shows the bias (modelled by [`SolveConfig::attitude_bias_knot_s`]).
+/// move with it shows the bias (modelled by [`SolveConfig::attitude_bias_knot_s`]). Measured on synthetic
+/// surveys (`companion/tests/geometry_survey.rs`, `a_wandering_bias_under_white_attitude_noise`): under 0.5° of
+/// white attitude noise the few keyframes that see the towers do not hold a wandering bias.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlPoint {
     /// Name for messages (e.g. tower and phase).
