@@ -320,6 +320,7 @@ fn forward_oblique_pass() -> SceneParams {
         poor_sigma_px: 4.0,
         attitude_bias_wander_rad: Vector3::zeros(),
         attitude_bias_wander_period_s: 240.0,
+        swing_deg: (0.0, 0.0, 7.0),
         control_sigma_px: None,
         seed: 17,
     }
@@ -659,9 +660,10 @@ fn wandering_bias_scene(
     scene
 }
 
-/// RMS vertical error of the recovered spacers of a wandering-bias scene, metres (each against the nearest true
-/// spacer; one spacer missed or split in two is allowed: under 0.5° of white attitude noise one is).
-fn wandering_bias_rms(scene: &geometry_scene::Scene, knots: bool) -> (f64, SurveySolution) {
+/// Solves a scene with the survey's settings (bias knots at 30 s, σ 0.5°, τ 120 s when `knots`) and returns the
+/// RMS vertical error of the recovered spacers, metres (each against the nearest true spacer; one spacer missed
+/// or split in two is allowed: under 0.5° of white attitude noise one is).
+fn solve_rms_up(scene: &geometry_scene::Scene, knots: bool) -> (f64, SurveySolution) {
     let cfg = SolveConfig {
         attitude_bias_knot_s: if knots { 30.0 } else { 0.0 },
         sigma_attitude_bias_deg: 0.5,
@@ -700,7 +702,7 @@ fn control_points_are_held_and_bad_ones_are_errors() {
         .sum();
     assert_eq!(scene.input.control_points.len(), 4);
     assert!(n_obs >= 40, "{n_obs} control observations");
-    let (_, sol) = wandering_bias_rms(&scene, true);
+    let (_, sol) = solve_rms_up(&scene, true);
     println!(
         "control observations {} of {n_obs} kept, RMS {:.2} px",
         sol.stats.n_control_observations, sol.stats.control_rms_px
@@ -711,7 +713,7 @@ fn control_points_are_held_and_bad_ones_are_errors() {
         "{}",
         sol.stats.control_rms_px
     );
-    let (_, plain) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), true);
+    let (_, plain) = solve_rms_up(&wandering_bias_scene(0.05, 0.5, None), true);
     assert_eq!(plain.stats.n_control_observations, 0);
     assert!(plain.stats.control_rms_px.is_nan());
     // Bad input.
@@ -741,17 +743,17 @@ fn control_points_are_held_and_bad_ones_are_errors() {
 #[test]
 fn a_wandering_bias_under_white_attitude_noise() {
     // Quiet IMU: the knots hold the bias.
-    let (none, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), false);
-    let (knots, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, None), true);
-    let (both, _) = wandering_bias_rms(&wandering_bias_scene(0.05, 0.5, Some(1.5)), true);
+    let (none, _) = solve_rms_up(&wandering_bias_scene(0.05, 0.5, None), false);
+    let (knots, _) = solve_rms_up(&wandering_bias_scene(0.05, 0.5, None), true);
+    let (both, _) = solve_rms_up(&wandering_bias_scene(0.05, 0.5, Some(1.5)), true);
     println!("white 0.05°: RMS dU {none:.4} m, knots {knots:.4} m, knots + control {both:.4} m");
     assert!(knots < 0.6 * none, "{knots} vs {none}");
     assert!((both - knots).abs() < 0.2 * knots, "{both} vs {knots}");
     // Harsh IMU: nothing here holds it.
-    let (white_only, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.0, None), false);
-    let (biased, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, None), false);
-    let (knots, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, None), true);
-    let (control, _) = wandering_bias_rms(&wandering_bias_scene(0.5, 0.5, Some(0.3)), true);
+    let (white_only, _) = solve_rms_up(&wandering_bias_scene(0.5, 0.0, None), false);
+    let (biased, _) = solve_rms_up(&wandering_bias_scene(0.5, 0.5, None), false);
+    let (knots, _) = solve_rms_up(&wandering_bias_scene(0.5, 0.5, None), true);
+    let (control, _) = solve_rms_up(&wandering_bias_scene(0.5, 0.5, Some(0.3)), true);
     println!(
         "white 0.5°: RMS dU {white_only:.4} m without the bias, {biased:.4} m with it, knots {knots:.4} m, \
          knots + control (0.3 px) {control:.4} m"
@@ -763,4 +765,33 @@ fn a_wandering_bias_under_white_attitude_noise() {
             "{what} {rms} vs {biased}: the bias is held now; update the doc"
         );
     }
+}
+
+/// What the wind swing does to the spacers (the harsh scenario's 3 ± 4° about the chord, 7 s period; truth in
+/// still air), on the paper's out-and-back pass under the paper IMU (0.02° white, no bias), seeded: the
+/// spacers move during their tracks, so the adjustment places them off their still-air position, and high on
+/// average (a swung point rises by `d (1 − cos φ)`): RMS height error 0.6 cm in still air, 1.5 cm under a
+/// steady 3° swing, 5.0 cm under 3 ± 4°, every span's mean 4–6 cm high (a sag 0.4–0.6 % too small). Nothing in
+/// the solve models the swing; this is the test bed for that.
+#[test]
+fn wind_swing_moves_the_spacers_up() {
+    let run = |swing_deg| {
+        let p = SceneParams {
+            passes_m: vec![1.5, -1.5],
+            swing_deg,
+            ..forward_oblique_pass()
+        };
+        let scene = forward_oblique_scene(&p);
+        let (rms, sol) = solve_rms_up(&scene, false);
+        let per_span = span_up_errors(&sol, &scene.truth, p.spans);
+        println!("swing {swing_deg:?}: RMS dU {rms:.4} m, per span {per_span:+.3?}");
+        (rms, per_span)
+    };
+    let (still, _) = run((0.0, 0.0, 7.0));
+    let (steady, _) = run((3.0, 0.0, 7.0));
+    let (swinging, per_span) = run((3.0, 4.0, 7.0));
+    assert!(still < 0.01, "{still}");
+    assert!(steady < 0.025 && steady > still, "{steady}");
+    assert!(swinging > 3.0 * steady, "{swinging} vs {steady}");
+    assert!(per_span.iter().all(|d| *d > 0.015), "{per_span:?}");
 }

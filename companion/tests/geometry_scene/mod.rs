@@ -75,6 +75,10 @@ pub struct SceneParams {
     pub attitude_bias_wander_rad: Vector3<f64>,
     /// Period of that wander, seconds.
     pub attitude_bias_wander_period_s: f64,
+    /// Wind swing of every span's conductors about their chord, (mean, amplitude, period s), degrees:
+    /// `φ(t) = mean + amplitude · sin(2π t / period + 1.3 · span)`, positive towards +N; the truth stays the
+    /// still-air position (as the sim's). Zero amplitude and mean: none.
+    pub swing_deg: (f64, f64, f64),
     /// When set, every phase's attachment at every tower is a control point (`SurveyInput::control_points`),
     /// observed in each keyframe that sees it with this σ, pixels.
     pub control_sigma_px: Option<f64>,
@@ -112,6 +116,7 @@ impl SceneParams {
             poor_sigma_px: 4.0,
             attitude_bias_wander_rad: Vector3::zeros(),
             attitude_bias_wander_period_s: 240.0,
+            swing_deg: (0.0, 0.0, 7.0),
             control_sigma_px: None,
             seed: 7,
         }
@@ -225,7 +230,18 @@ pub fn generate(p: &SceneParams) -> Scene {
                 + Vector3::new(rng.normal(), rng.normal(), rng.normal() * 1.5) * p.sigma_position_m;
             let seq = keyframes.len() as u32;
             let mut detections = Vec::new();
-            for (_, _, x) in &truth {
+            for (span, _, still) in &truth {
+                // Swung about the chord (horizontal, at the attachment height) by φ(t).
+                let (mean, amp, period) = p.swing_deg;
+                let phi = (mean
+                    + amp * (std::f64::consts::TAU * t_s / period + 1.3 * *span as f64).sin())
+                .to_radians();
+                let depth = p.attach_height_m - still.z;
+                let x = &Vector3::new(
+                    still.x,
+                    still.y + depth * phi.sin(),
+                    p.attach_height_m - depth * phi.cos(),
+                );
                 let pc = truth_q.inverse_transform_vector(&(x - centre));
                 let in_view = camera
                     .pinhole(&pc)
