@@ -1034,7 +1034,7 @@ fn solve_round(
         .collect();
     let n_obs = kept_obs.len() - n_control;
     let n_free_global = model.global_free().iter().filter(|f| **f).count();
-    let redundancy = (2 * (n_obs + n_control) + 6 * used_frames.len() + 6) as f64
+    let redundancy = (2 * kept_obs.len() + 6 * used_frames.len() + 6) as f64
         - (6 * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
     let stats = SolveStats {
         n_keyframes: input.keyframes.len(),

@@ -71,7 +71,7 @@ def test_rust_and_python_find_the_same_centres(symmetry_refine_bin):
         assert np.hypot(p[0] - r[0], p[1] - r[1]) < 1e-3, (x, y, e, p, r)
         if truth is not None and np.hypot(x - truth[0], y - truth[1]) <= 3.0:
             gains.append(np.hypot(x - truth[0], y - truth[1]) - np.hypot(p[0] - truth[0], p[1] - truth[1]))
-    # Both refine most starts near a spacer and keep a good share of the others.
+    # Neither refines everything nor nothing (measured: 115 of 198), and the refining moves towards the truth.
     print(f"{n_found} of {len(pts)} refined; median gain {np.median(gains):.2f} px over {len(gains)}")
     assert n_found >= 0.4 * len(pts), n_found
     assert n_found <= 0.9 * len(pts), n_found

@@ -229,6 +229,14 @@ pub fn generate(p: &SceneParams) -> Scene {
             let reported_c = centre
                 + Vector3::new(rng.normal(), rng.normal(), rng.normal() * 1.5) * p.sigma_position_m;
             let seq = keyframes.len() as u32;
+            // Where this keyframe's camera sees a point whose ideal (undistorted) image is in the frame.
+            let seen = |x: &Vector3<f64>| {
+                let pc = truth_q.inverse_transform_vector(&(x - centre));
+                let in_view = camera
+                    .pinhole(&pc)
+                    .is_some_and(|ideal| camera.contains(ideal));
+                camera.project(&pc).filter(|_| in_view)
+            };
             let mut detections = Vec::new();
             for (span, _, still) in &truth {
                 // Swung about the chord (horizontal, at the attachment height) by φ(t).
@@ -242,11 +250,7 @@ pub fn generate(p: &SceneParams) -> Scene {
                     still.y + depth * phi.sin(),
                     p.attach_height_m - depth * phi.cos(),
                 );
-                let pc = truth_q.inverse_transform_vector(&(x - centre));
-                let in_view = camera
-                    .pinhole(&pc)
-                    .is_some_and(|ideal| camera.contains(ideal));
-                if let Some(px) = camera.project(&pc).filter(|_| in_view) {
+                if let Some(px) = seen(x) {
                     // No draw when off, so the scenes without poor detections keep their random streams.
                     let poor = p.poor_share > 0.0 && rng.uniform() < p.poor_share;
                     let sigma = if poor { p.poor_sigma_px } else { p.sigma_px };
@@ -304,11 +308,7 @@ pub fn generate(p: &SceneParams) -> Scene {
             }
             if let Some(sigma) = p.control_sigma_px {
                 for (k, (_, x)) in attachments.iter().enumerate() {
-                    let pc = truth_q.inverse_transform_vector(&(x - centre));
-                    let in_view = camera
-                        .pinhole(&pc)
-                        .is_some_and(|ideal| camera.contains(ideal));
-                    if let Some(px) = camera.project(&pc).filter(|_| in_view) {
+                    if let Some(px) = seen(x) {
                         let noisy =
                             px + Vector2::new(control_rng.normal(), control_rng.normal()) * sigma;
                         control_obs[k].push((seq, noisy));
