@@ -211,22 +211,26 @@ fn paper_adjustment(
     (model, state, observations)
 }
 
-fn paper_rows(rows: &mut Vec<Row>, label: &str, params: &geometry_scene::SceneParams) {
+fn paper_rows(
+    rows: &mut Vec<Row>,
+    label: &str,
+    params: &geometry_scene::SceneParams,
+    cfg: &SolveConfig,
+) {
     let scene = geometry_scene::generate(params);
     let n_kf = scene.input.keyframes.len();
-    let cfg = SolveConfig::default();
     let mut times = Vec::new();
     let mut last = None;
     for _ in 0..RUNS {
         let t0 = Instant::now();
-        let sol = solve_survey(&scene.input, &cfg).expect("solves");
+        let sol = solve_survey(&scene.input, cfg).expect("solves");
         times.push(t0.elapsed().as_secs_f64());
         last = Some(sol);
     }
     let sol = last.expect("ran");
     let solve_median = median(times);
 
-    let (model, state, observations) = paper_adjustment(&scene.input, &sol, &cfg);
+    let (model, state, observations) = paper_adjustment(&scene.input, &sol, cfg);
     let opts = SolverOptions {
         max_iterations: cfg.max_iterations,
         loss: match cfg.loss {
@@ -278,13 +282,35 @@ fn main() {
     let mut rows = Vec::new();
     bal_rows(&mut rows);
     let paper = geometry_scene::SceneParams::paper();
-    paper_rows(&mut rows, "paper scenario, 4.75 m keyframe spacing", &paper);
+    let cfg = SolveConfig::default();
+    paper_rows(
+        &mut rows,
+        "paper scenario, 4.75 m keyframe spacing",
+        &paper,
+        &cfg,
+    );
+    // The same survey with the wind swing modelled (a seventh tangent dimension per keyframe).
+    let swing = SolveConfig {
+        sigma_swing_deg: 5.0,
+        ..cfg.clone()
+    };
+    paper_rows(
+        &mut rows,
+        "paper scenario, 4.75 m, swing modelled (5°)",
+        &paper,
+        &swing,
+    );
     // Two passes at 9.5 m: about 400 keyframes in all, as in the paper.
     let sparse = geometry_scene::SceneParams {
         keyframe_spacing_m: 9.5,
         ..paper
     };
-    paper_rows(&mut rows, "paper scenario, 9.5 m keyframe spacing", &sparse);
+    paper_rows(
+        &mut rows,
+        "paper scenario, 9.5 m keyframe spacing",
+        &sparse,
+        &cfg,
+    );
     println!(
         "| problem | cameras | points | observations | initial cost | final cost | iterations | wall s |"
     );

@@ -26,6 +26,7 @@
 //! sigma_attitude_bias_deg = 0.05
 //! attitude_bias_tau_s = 120.0
 //! attitude_bias_in_sigma = false  # true: the unmodelled bias (σ and τ above) widens every sag's σ
+//! sigma_swing_deg = 0.0    # > 0: a wind swing per keyframe about the conductors' chords, under this prior
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
@@ -108,6 +109,7 @@ pub struct SolveSettings {
     pub sigma_attitude_bias_deg: f64,
     pub attitude_bias_tau_s: f64,
     pub attitude_bias_in_sigma: bool,
+    pub sigma_swing_deg: f64,
     pub max_iterations: usize,
     pub adaptive_gates: bool,
 }
@@ -143,6 +145,7 @@ impl Default for SolveSettings {
             sigma_attitude_bias_deg: d.sigma_attitude_bias_deg,
             attitude_bias_tau_s: d.attitude_bias_tau_s,
             attitude_bias_in_sigma: d.attitude_bias_in_sigma,
+            sigma_swing_deg: d.sigma_swing_deg,
             max_iterations: d.max_iterations,
             adaptive_gates: d.adaptive_gates,
         }
@@ -178,6 +181,7 @@ impl SolveSettings {
             sigma_attitude_bias_deg: self.sigma_attitude_bias_deg,
             attitude_bias_tau_s: self.attitude_bias_tau_s,
             attitude_bias_in_sigma: self.attitude_bias_in_sigma,
+            sigma_swing_deg: self.sigma_swing_deg,
             max_iterations: self.max_iterations,
             adaptive_gates: self.adaptive_gates,
             ..SolveConfig::default()
@@ -221,6 +225,24 @@ impl SolveSettings {
 /// Chosen on the runs it is reported on; harsh stays what the cut makes it, and its misses (seeds 2, 4, 5) are
 /// not the weighting's.
 pub const SURVEY_GROUND_TOML: &str = "[solve]\nrefine_boresight = true\nsigma_boresight_deg = 0.03\nadaptive_gates = true\nmin_score = 0.8\nscore_sigma_gain = 50.0\nscore_sigma_full = 0.95\n";
+
+/// The swing prior of a survey flown on a windy day (`[solve] sigma_swing_deg`; the wind is the operator's to
+/// see, not the ground's): each keyframe gets a swing of the conductors it sees about their chords, and a
+/// track's first triangulation keeps views up to `f · 5°` pixels further out, so the views of a spacer moving
+/// with the wind reach the adjustment. Replays of recordings with the swing off / at 3° / 5° / 8° (half
+/// resolution; RMS sag error over the spans, mean |error|, worst span per run):
+///
+/// | recordings | off | 3° | **5°** | 8° |
+/// | --- | --- | --- | --- | --- |
+/// | harsh seeds 1–5 (3 ± 4° at 7 s) | 0.157 m, 0.118 m; 1.47 4.00 1.00 2.72 3.14 % | 0.153, 0.112; 0.87 3.93 1.24 2.60 0.70 | **0.151, 0.107; 0.90 3.99 1.17 2.59 0.49** | 0.149, 0.109; 0.90 3.94 1.15 2.71 1.23 |
+/// | windy seeds 1–2 (same swing, paper IMU, one way) | 0.064, 0.056; 0.94 0.72 | 0.056, 0.043; 1.17 0.72 | **0.053, 0.041; 1.13 0.65** | 0.052, 0.041; 1.11 0.63 |
+/// | paper seeds 2, 4 (no wind) | 0.028, 0.022; 0.62 0.53 | 0.028, 0.024; 0.52 0.56 | **0.028, 0.025; 0.52 0.53** | 0.028, 0.025; 0.52 0.53 |
+///
+/// Widening the association's gates by the swing as well (tried: the pairwise gate sideways by
+/// `4 · ψ · drop`, the cluster radius and the pixel gate with it) found twice the spacers on the one-way windy
+/// flights but less accurate ones (RMS distance-from-chord error 7 → 10–14 cm) and cost the paper runs
+/// (RMS 0.028 → 0.031–0.044 m): not kept.
+pub const WINDY_SIGMA_SWING_DEG: f64 = 5.0;
 
 /// The whole settings file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -308,6 +330,12 @@ impl GroundSettings {
             knot.is_finite() && knot >= 0.0,
             "solve.attitude_bias_knot_s",
             || format!("{knot} is not a non-negative number of seconds (0 turns the bias off)"),
+        )?;
+        let swing = v.sigma_swing_deg;
+        require(
+            swing.is_finite() && (0.0..=45.0).contains(&swing),
+            "solve.sigma_swing_deg",
+            || format!("{swing} is not an angle of 0 … 45 degrees (0 turns the swing off)"),
         )
     }
 }
@@ -377,6 +405,8 @@ mod tests {
                 "[solve]\nattitude_bias_knot_s = -60.0",
                 "solve.attitude_bias_knot_s",
             ),
+            ("[solve]\nsigma_swing_deg = -1.0", "solve.sigma_swing_deg"),
+            ("[solve]\nsigma_swing_deg = 90.0", "solve.sigma_swing_deg"),
             ("[span]\nledger_sigma_m = 0.0", "span.ledger_sigma_m"),
         ] {
             match GroundSettings::from_toml(text) {

@@ -485,6 +485,49 @@ impl LedgerEnu {
         Some((low - margin_m, high + margin_m))
     }
 
+    /// The attachment chord a conductor through `p_m` hangs from in span `span`: of the ledger's phases, the
+    /// one whose chord at `p_m`'s station is the lowest above it (else the highest), through the two towers'
+    /// attachment heights and at `p_m`'s offset across the span. Returns the chord's ends at the two towers;
+    /// `None` when the span does not exist or a tower lists no attachment height.
+    pub fn chord_above(
+        &self,
+        span: usize,
+        p_m: &Vector3<f64>,
+    ) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let (a, b) = self.span_towers(span)?;
+        if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
+            return None;
+        }
+        let (dir, length_m) = self.span_axis(span)?;
+        let coord = self.span_coord(span, p_m)?;
+        let u = (coord.along_m / length_m).clamp(0.0, 1.0);
+        let right = Vector2::new(dir.y, -dir.x) * coord.across_m;
+        let heights = a
+            .attach_heights_m
+            .iter()
+            .enumerate()
+            .map(|(i, (name, ha))| {
+                let hb = b
+                    .attach_heights_m
+                    .iter()
+                    .find(|(n, _)| n == name)
+                    .or_else(|| b.attach_heights_m.get(i))
+                    .map_or(*ha, |(_, h)| *h);
+                let (za, zb) = (a.ground_m.z + ha, b.ground_m.z + hb);
+                (za, zb, za * (1.0 - u) + zb * u)
+            });
+        let (above, below): (Vec<_>, Vec<_>) = heights.partition(|h| h.2 >= p_m.z);
+        let (za, zb, _) = match above.iter().min_by(|x, y| x.2.total_cmp(&y.2)) {
+            Some(h) => *h,
+            None => *below.iter().max_by(|x, y| x.2.total_cmp(&y.2))?,
+        };
+        let end = |t: &TowerEnu, z: f64| {
+            let xy = t.ground_m.xy() + right;
+            Vector3::new(xy.x, xy.y, z)
+        };
+        Some((end(a, za), end(b, zb)))
+    }
+
     /// The span whose physical corridor contains `p_m` ([`CorridorGate`]): within the span's extent (plus the
     /// margin), horizontally near its tower line and, where the ledger has attachment heights, inside the
     /// [`LedgerEnu::height_window_m`]. Of several, the horizontally closest.
@@ -599,6 +642,18 @@ mod tests {
         );
         // Span 2's far tower lists no heights: no window, only the plan gates apply.
         assert_eq!(enu.height_window_m(2, 100.0, 0.08, 2.0), None);
+        // The chord a conductor hangs from: the lowest above the point (L, 50 at mid-span), at its offset
+        // across the span (the line runs +x, so right is −y); above every chord, the highest (R).
+        let p = Vector3::new(200.0, -3.0, 41.0);
+        let (a, b) = enu.chord_above(1, &p).unwrap();
+        assert!((a - Vector3::new(0.0, -3.0, 30.0)).norm() < 1e-9, "{a}");
+        assert!((b - Vector3::new(400.0, -3.0, 70.0)).norm() < 1e-9, "{b}");
+        let (a, _) = enu.chord_above(1, &Vector3::new(200.0, 0.0, 51.0)).unwrap();
+        assert!((a.z - 32.0).abs() < 1e-9);
+        let (a, _) = enu.chord_above(1, &Vector3::new(200.0, 0.0, 60.0)).unwrap();
+        assert!((a.z - 32.0).abs() < 1e-9);
+        assert_eq!(enu.chord_above(2, &p), None);
+        assert_eq!(enu.chord_above(3, &p), None);
         let gate = CorridorGate::default();
         assert_eq!(
             enu.corridor_coord(&Vector3::new(200.0, 0.0, 40.0), &gate)

@@ -12,7 +12,7 @@ use sagscope_protocol::camera::CameraModel;
 use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
 use crate::associate::{AssociateError, AssociationConfig, FrameDetections, associate};
 use crate::ba::survey::{
-    BiasKnots, PointPrior, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel,
+    BiasKnots, CAMERA_DIM, Chord, PointPrior, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel,
 };
 use crate::ba::{
     BundleModel, BundleState, Observation, RobustLoss, SolverOptions, prior_responses, solve,
@@ -223,6 +223,11 @@ pub struct SolveConfig {
     /// a span is flown moves all of its spacers together, which the rays cannot see and the point covariances
     /// do not hold. The spacers' own covariances stay as they are.
     pub attitude_bias_in_sigma: bool,
+    /// Model the wind swing: every keyframe gets a swing angle of the conductors it sees about their chords
+    /// (from the ledger's attachment heights; [`crate::ba::survey`]) under a zero-mean prior of this σ,
+    /// degrees; 0 turns it off. A spacer that swings while it is tracked is no fixed point: the adjustment
+    /// would average its moving positions into one inside its arc and lean the keyframes' attitudes on it.
+    pub sigma_swing_deg: f64,
     /// Largest number of bundle-adjustment iterations.
     pub max_iterations: usize,
 }
@@ -259,6 +264,7 @@ impl Default for SolveConfig {
             sigma_attitude_bias_deg: 0.05,
             attitude_bias_tau_s: 120.0,
             attitude_bias_in_sigma: false,
+            sigma_swing_deg: 0.0,
             max_iterations: 50,
         }
     }
@@ -581,6 +587,7 @@ pub fn adjustment_model<'a>(
         .map(|p| SurveyCamera {
             world_from_camera: p.world_from_camera,
             centre_m: p.centre_m,
+            swing_rad: 0.0,
         })
         .collect();
     let model = SurveyModel {
@@ -594,8 +601,103 @@ pub fn adjustment_model<'a>(
         refine_focal: cfg.refine_focal,
         bias,
         point_priors: Vec::new(),
+        sigma_swing_rad: (cfg.sigma_swing_deg > 0.0).then(|| cfg.sigma_swing_deg.to_radians()),
+        point_chords: Vec::new(),
     };
     (model, cameras)
+}
+
+/// The chord each spacer swings about: the ledger's attachment heights above it ([`LedgerEnu::chord_above`]),
+/// at the lateral offset of its phase's conductor at the towers. The spacers of one span are split into phases
+/// at gaps wider than `phase_gap_m` across the span; a swing `φ` moves a spacer hanging `d` below its chord
+/// sideways by `d sin φ`, so each phase's offsets are fitted as `l = c0 + c1 u + c2 d` (`u` the fraction of
+/// the span, least squares; `c2` only with 4 or more spacers, `c1` with 2 or more) and the chord runs from
+/// `c0` at the first tower to `c0 + c1` at the second. `None` where the ledger has no chord.
+fn swing_chords(
+    ledger: &LedgerEnu,
+    tracks: &[(usize, Vector3<f64>)],
+    phase_gap_m: f64,
+) -> Vec<Option<Chord>> {
+    // (track, span, u, across, drop, chord ends at the track's offset)
+    let mut rows = Vec::new();
+    for (i, (span, x)) in tracks.iter().enumerate() {
+        let (Some(coord), Some((a, b))) =
+            (ledger.span_coord(*span, x), ledger.chord_above(*span, x))
+        else {
+            continue;
+        };
+        let u = (coord.along_m / coord.length_m).clamp(0.0, 1.0);
+        let drop = a.z * (1.0 - u) + b.z * u - x.z;
+        rows.push((i, *span, u, coord.across_m, drop, a, b));
+    }
+    rows.sort_by(|p, q| p.1.cmp(&q.1).then(p.3.total_cmp(&q.3)));
+    let mut out = vec![None; tracks.len()];
+    let mut start = 0;
+    while start < rows.len() {
+        let mut end = start + 1;
+        while end < rows.len()
+            && rows[end].1 == rows[start].1
+            && rows[end].3 - rows[end - 1].3 <= phase_gap_m
+        {
+            end += 1;
+        }
+        let group = &rows[start..end];
+        let c = lateral_fit(group.iter().map(|r| (r.2, r.4, r.3)));
+        let Some((dir, _)) = ledger.span_axis(group[0].1) else {
+            start = end;
+            continue;
+        };
+        let right = Vector3::new(dir.y, -dir.x, 0.0);
+        for &(i, _, _, across, _, a, b) in group {
+            out[i] = Chord::through(a + right * (c.0 - across), b + right * (c.0 + c.1 - across));
+        }
+        start = end;
+    }
+    out
+}
+
+/// Least squares `l = c0 + c1 u + c2 d` over `(u, d, l)`, with as many terms as the points carry (see
+/// [`swing_chords`]); returns `(c0, c1)`.
+fn lateral_fit(points: impl Iterator<Item = (f64, f64, f64)>) -> (f64, f64) {
+    let pts: Vec<(f64, f64, f64)> = points.collect();
+    let solve = |n: usize| -> Option<Vector3<f64>> {
+        let mut ata = Matrix3::zeros();
+        let mut atb = Vector3::zeros();
+        for &(u, d, l) in &pts {
+            let row = Vector3::new(1.0, u, d);
+            let row = Vector3::from_fn(|k, _| if k < n { row[k] } else { 0.0 });
+            ata += row * row.transpose();
+            atb += row * l;
+        }
+        for k in n..3 {
+            ata[(k, k)] = 1.0;
+        }
+        ata.try_inverse()
+            .map(|inv| inv * atb)
+            .filter(|c| c.iter().all(|v| v.is_finite()))
+    };
+    let n = match pts.len() {
+        0 => return (0.0, 0.0),
+        1 => 1,
+        2 | 3 => 2,
+        _ => 3,
+    };
+    (1..=n)
+        .rev()
+        .find_map(solve)
+        .map_or((pts[0].2, 0.0), |c| (c[0], c[1]))
+}
+
+/// How far a swinging spacer's image may stray from a fixed point's: the reprojection gate of a track's
+/// first triangulation widens by this where the swing is modelled ([`SolveConfig::sigma_swing_deg`]), so that
+/// the views of a spacer moving about its chord reach the adjustment, which models the motion; a spacer
+/// hanging as far below its chord as it is from the camera moves by `f · ψ` pixels under a swing `ψ` (one σ here).
+fn swing_allowance_px(cfg: &SolveConfig, f_px: f64) -> f64 {
+    if cfg.sigma_swing_deg > 0.0 {
+        f_px * cfg.sigma_swing_deg.to_radians()
+    } else {
+        0.0
+    }
 }
 
 /// The centroid σ of a detection with this score, relative to `sigma_centroid_px` ([`SolveConfig::score_sigma`]),
@@ -650,7 +752,7 @@ fn bias_shifts_per_point(
     for (_, cams) in &windows {
         for axis in 0..3 {
             let turn = UnitQuaternion::from_scaled_axis(Vector3::ith(axis, sigma_rad));
-            let change: Vec<(usize, nalgebra::SVector<f64, 6>)> = cams
+            let change: Vec<(usize, nalgebra::SVector<f64, CAMERA_DIM>)> = cams
                 .iter()
                 .filter_map(|&c| {
                     let cam = &state.cameras[c];
@@ -755,7 +857,7 @@ fn solve_round(
                 cfg.association_gate_px,
             ),
             None => cfg.association_gate_px,
-        },
+        } + swing_allowance_px(cfg, camera.f_px),
         max_iterations: 10,
         sigma_px: cfg.sigma_centroid_px,
     };
@@ -864,6 +966,11 @@ fn solve_round(
                 .map(|c| PointPrior::new(c.position_m, &c.covariance_m2)),
         )
         .collect();
+    // Spacers swing about the chord they hang from (where the swing is modelled); control points do not.
+    if model.sigma_swing_rad.is_some() {
+        let positions: Vec<(usize, Vector3<f64>)> = tracks.iter().map(|t| (t.0, t.2)).collect();
+        model.point_chords = swing_chords(&input.ledger, &positions, cfg.phase_gap_m);
+    }
     let mut state = BundleState {
         cameras,
         global: SurveyGlobal {
@@ -1034,8 +1141,8 @@ fn solve_round(
         .collect();
     let n_obs = kept_obs.len() - n_control;
     let n_free_global = model.global_free().iter().filter(|f| **f).count();
-    let redundancy = (2 * kept_obs.len() + 6 * used_frames.len() + 6) as f64
-        - (6 * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
+    let redundancy = (2 * kept_obs.len() + CAMERA_DIM * used_frames.len() + 6) as f64
+        - (CAMERA_DIM * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
     let stats = SolveStats {
         n_keyframes: input.keyframes.len(),
         n_detections,
@@ -1243,8 +1350,57 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
 
 #[cfg(test)]
 mod tests {
-    use super::{centroid_share_of_ray, score_sigma_scale};
+    use super::{centroid_share_of_ray, score_sigma_scale, swing_chords};
+    use crate::ledger::{LedgerEnu, TowerEnu};
     use nalgebra::Vector3;
+
+    /// Two phases 7 m apart, their spacers blown 3° out of their vertical planes: each spacer's chord is its
+    /// phase's attachment line (at the towers' offsets), not the line above the blown-out spacer.
+    #[test]
+    fn swing_chords_run_through_each_phase_attachments() {
+        let tower = |x: f64| TowerEnu {
+            id: format!("T{x}"),
+            ground_m: Vector3::new(x, 0.0, 0.0),
+            attach_heights_m: vec![("L".into(), 30.0), ("R".into(), 30.0)],
+        };
+        let ledger = LedgerEnu {
+            towers: vec![tower(0.0), tower(400.0)],
+        };
+        let phi = 3f64.to_radians();
+        let mut tracks = Vec::new();
+        // Right of the line is −y here; phases at y = +3.5 (across −3.5) and y = −3.5 (across +3.5).
+        for y0 in [3.5, -3.5] {
+            for k in 1..=7 {
+                let u = k as f64 / 8.0;
+                let d = 40.0 * u * (1.0 - u);
+                tracks.push((
+                    1,
+                    Vector3::new(400.0 * u, y0 + d * phi.sin(), 30.0 - d * phi.cos()),
+                ));
+            }
+        }
+        let chords = swing_chords(&ledger, &tracks, 2.5);
+        for (i, c) in chords.iter().enumerate() {
+            let c = c.expect("a chord");
+            let y0 = if i < 7 { 3.5 } else { -3.5 };
+            // The chord passes through the phase's attachments: y = y0 at both towers, z = 30, along x.
+            assert!((c.anchor_m.y - y0).abs() < 1e-6, "{i}: {}", c.anchor_m);
+            assert!((c.anchor_m.z - 30.0).abs() < 1e-9 && c.anchor_m.x.abs() < 1e-9);
+            assert!(
+                (c.axis.into_inner() - Vector3::x()).norm() < 1e-9,
+                "{i}: {}",
+                c.axis.into_inner()
+            );
+        }
+        // Fewer spacers fit fewer terms; none is left without a chord.
+        assert!(swing_chords(&ledger, &tracks[..1], 2.5)[0].is_some());
+        assert!(
+            swing_chords(&ledger, &tracks[..3], 2.5)
+                .iter()
+                .all(|c| c.is_some())
+        );
+        assert_eq!(swing_chords(&ledger, &[(2, tracks[0].1)], 2.5), vec![None]);
+    }
 
     #[test]
     fn score_sigma_grows_as_the_score_falls_and_never_shrinks() {

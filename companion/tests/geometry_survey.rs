@@ -795,3 +795,67 @@ fn wind_swing_moves_the_spacers_up() {
     assert!(swinging > 3.0 * steady, "{swinging} vs {steady}");
     assert!(per_span.iter().all(|d| *d > 0.015), "{per_span:?}");
 }
+
+/// RMS over the matched spacers of the error of their distance from the still-air chord (towers' attachment
+/// line at the phase's offset): what a swing about the chord leaves unchanged, so the truth's still-air drop
+/// is the reference; and the RMS height error.
+fn rms_drop_and_up(sol: &SurveySolution, scene: &geometry_scene::Scene) -> (f64, f64) {
+    let m = matches(sol, &scene.truth);
+    let (mut drop2, mut up2) = (0.0, 0.0);
+    for &(i, j, _) in &m {
+        let (span, _, truth) = scene.truth[j];
+        let (a, b) = scene.input.ledger.chord_above(span, &truth).unwrap();
+        let axis = (b - a).normalize();
+        let dist = |x: &Vector3<f64>| {
+            let r = x - a;
+            (r - axis * r.dot(&axis)).norm()
+        };
+        let x = sol.spacers[i].position_m;
+        drop2 += (dist(&x) - dist(&truth)).powi(2);
+        up2 += (x.z - truth.z).powi(2);
+    }
+    let n = m.len().max(1) as f64;
+    ((drop2 / n).sqrt(), (up2 / n).sqrt())
+}
+
+/// The harsh scenario's swing (3 ± 4° about the chord, 7 s, every span in its own phase) under the paper's
+/// IMU, out and back: held fixed, a spacer's views disagree by up to ±0.7 m sideways, the first triangulation
+/// keeps about 40 % of them and the adjustment places the spacers 2.9 cm (RMS) off their still-air distance
+/// from the chord. With a swing per keyframe ([`SolveConfig::sigma_swing_deg`]) every view is kept and that
+/// error is the still-air scene's (0.6 cm); the heights keep the mean blow-out's lift (the span fit's tilted
+/// plane takes it). With no wind the swing costs nothing.
+#[test]
+fn a_swing_per_keyframe_follows_the_spacers_round_their_chords() {
+    let run = |swing_deg, sigma_swing_deg| {
+        let p = SceneParams {
+            passes_m: vec![1.5, -1.5],
+            swing_deg,
+            ..forward_oblique_pass()
+        };
+        let scene = forward_oblique_scene(&p);
+        let cfg = SolveConfig {
+            sigma_swing_deg,
+            ..survey_solve().to_config()
+        };
+        let sol = solve_survey(&scene.input, &cfg).unwrap();
+        assert_eq!(sol.spacers.len(), scene.truth.len());
+        let (drop, up) = rms_drop_and_up(&sol, &scene);
+        println!(
+            "swing {swing_deg:?}, modelled σ {sigma_swing_deg}°: {} views, RMS error of the distance from the chord {drop:.4} m, RMS dU {up:.4} m",
+            sol.stats.n_associated
+        );
+        (drop, up, sol.stats.n_associated)
+    };
+    let windy = (3.0, 4.0, 7.0);
+    let still = run((0.0, 0.0, 7.0), 0.0);
+    let fixed = run(windy, 0.0);
+    let swung = run(windy, 5.0);
+    let calm = run((0.0, 0.0, 7.0), 5.0);
+    assert!(
+        fixed.0 > 0.02 && fixed.2 * 2 < still.2,
+        "{fixed:?} vs {still:?}"
+    );
+    assert!(swung.0 < 0.008 && swung.2 + 30 > still.2, "{swung:?}");
+    assert!(swung.1 < 0.5 * fixed.1, "{swung:?} vs {fixed:?}");
+    assert!(calm.0 < 1.2 * still.0 + 0.001, "{calm:?} vs {still:?}");
+}

@@ -12,13 +12,23 @@
 //! small rotations (β is a fraction of a degree), exact at β = 0. Residuals are whitened by the centroid σ;
 //! priors by the reported σ.
 //!
+//! Wind swing (optional): a conductor swings about its chord (the line through its two attachments) as a rigid
+//! pendulum, so a spacer seen at keyframe `k` sits at `a + R(ĉ, ψ_k)(X − a)`, `X` being its position at the
+//! swing the adjustment calls zero, `a, ĉ` a point on and the direction of its chord, and `ψ_k` the swing of
+//! the conductors keyframe `k` sees (its seventh tangent dimension, with a zero-mean prior). A keyframe sees one
+//! span, or the ends of two where the swing moves little, so one angle per keyframe is shared by every chord.
+//! Points without a chord (control points) do not swing. Only the swing's change during a track is seen; its
+//! mean over the track stays in `X` (the span fit's tilted plane takes it).
+//!
 //! Why the bias: the reported attitude error of a real IMU/gimbal is mostly slow (a bias wandering over
 //! minutes), not independent per frame. With independent per-keyframe priors only, a single pass flown in one
 //! direction with a forward-oblique camera cannot tell a common tilt of its rays from a shift of the
 //! triangulated points (the rays of one spacer are seen from one side only), so the spacers come out displaced
 //! by the tilt times the sum of their viewing distances — about 6 cm per 0.05° at 13 m above the line.
 
-use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{
+    Matrix2, Matrix3, Rotation3, SMatrix, SVector, Unit, UnitQuaternion, Vector2, Vector3,
+};
 use sagscope_protocol::camera::CameraModel;
 
 use super::model::{BundleModel, Linearization, Observation, Prior};
@@ -30,6 +40,34 @@ pub struct SurveyCamera {
     pub world_from_camera: UnitQuaternion<f64>,
     /// Camera centre, ENU metres.
     pub centre_m: Vector3<f64>,
+    /// Swing of the conductors this keyframe sees about their chords, radians (0 where not modelled).
+    pub swing_rad: f64,
+}
+
+/// `∂/∂X` (the rotation) and `∂/∂ψ` of a swung point's position.
+pub type SwingJacobian = (Matrix3<f64>, Vector3<f64>);
+
+/// Tangent dimensions of a keyframe: attitude (3), centre (3), swing (1).
+pub const CAMERA_DIM: usize = 7;
+
+/// The line a conductor swings about: a point on its chord and the chord's unit direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chord {
+    /// A point of the chord, ENU metres.
+    pub anchor_m: Vector3<f64>,
+    /// Unit direction of the chord.
+    pub axis: Unit<Vector3<f64>>,
+}
+
+impl Chord {
+    /// The chord through two attachment points; `None` when they coincide or a value is not finite.
+    pub fn through(a_m: Vector3<f64>, b_m: Vector3<f64>) -> Option<Self> {
+        let d = b_m - a_m;
+        (a_m.iter().chain(b_m.iter()).all(|v| v.is_finite()) && d.norm() > 1e-6).then(|| Self {
+            anchor_m: a_m,
+            axis: Unit::new_normalize(d),
+        })
+    }
 }
 
 /// Largest number of attitude-bias knots (the model spreads them wider on a longer survey).
@@ -199,6 +237,10 @@ pub struct SurveyModel {
     /// Priors of the points with a known position (control points), by point index; points beyond the list
     /// have none.
     pub point_priors: Vec<Option<PointPrior>>,
+    /// σ of the per-keyframe swing about zero, radians; `None`: the swing is not modelled (held at 0).
+    pub sigma_swing_rad: Option<f64>,
+    /// The chord each point swings about, by point index; points beyond the list, or without one, do not swing.
+    pub point_chords: Vec<Option<Chord>>,
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -228,7 +270,27 @@ impl SurveyModel {
         }
     }
 
-    /// Camera-frame point (true camera axes), the prediction, and intermediate values for the Jacobian.
+    /// Where point `point` is when keyframe `cam` sees it: swung about its chord by the keyframe's swing,
+    /// with `∂/∂X` and `∂/∂ψ` of that position (`None` for a point that does not swing).
+    pub fn swung_point(
+        &self,
+        point: usize,
+        cam: &SurveyCamera,
+        x: &Vector3<f64>,
+    ) -> (Vector3<f64>, Option<SwingJacobian>) {
+        let chord = self
+            .sigma_swing_rad
+            .and(self.point_chords.get(point).copied().flatten());
+        let Some(c) = chord else {
+            return (*x, None);
+        };
+        let r = Rotation3::from_axis_angle(&c.axis, cam.swing_rad);
+        let arm = r * (x - c.anchor_m);
+        (c.anchor_m + arm, Some((r.into_inner(), c.axis.cross(&arm))))
+    }
+
+    /// Camera-frame point (true camera axes), the prediction, and intermediate values for the Jacobian; `x` is
+    /// where the point is at this keyframe's time ([`SurveyModel::swung_point`]).
     fn predict(
         &self,
         index: usize,
@@ -272,7 +334,7 @@ struct Predicted {
     boresight: UnitQuaternion<f64>,
 }
 
-impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
+impl BundleModel<CAMERA_DIM, GLOBAL_DIM> for SurveyModel {
     type Camera = SurveyCamera;
     type Global = SurveyGlobal;
 
@@ -283,7 +345,8 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         g: &SurveyGlobal,
         x: &Vector3<f64>,
     ) -> Option<Vector2<f64>> {
-        let pr = self.predict(obs.camera, cam, g, x)?;
+        let (x, _) = self.swung_point(obs.point, cam, x);
+        let pr = self.predict(obs.camera, cam, g, &x)?;
         Some((pr.pixel - obs.observed) / (self.sigma_px * obs.sigma_scale))
     }
 
@@ -293,8 +356,9 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         cam: &SurveyCamera,
         g: &SurveyGlobal,
         x: &Vector3<f64>,
-    ) -> Option<Linearization<6, GLOBAL_DIM>> {
-        let pr = self.predict(obs.camera, cam, g, x)?;
+    ) -> Option<Linearization<CAMERA_DIM, GLOBAL_DIM>> {
+        let (x, swing) = self.swung_point(obs.point, cam, x);
+        let pr = self.predict(obs.camera, cam, g, &x)?;
         let w = 1.0 / (self.sigma_px * obs.sigma_scale);
         let base = g.camera(&self.camera);
         let jd: Matrix2<f64> = base.distort_jacobian(pr.d);
@@ -310,14 +374,21 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
             .to_rotation_matrix()
             .into_inner();
         let dpix_dq = dpix_dp * bt;
-        let mut d_camera = SMatrix::<f64, 2, 6>::zeros();
+        let mut d_camera = SMatrix::<f64, 2, CAMERA_DIM>::zeros();
         d_camera
             .fixed_view_mut::<2, 3>(0, 0)
             .copy_from(&(dpix_dq * skew(&pr.q)));
         d_camera
             .fixed_view_mut::<2, 3>(0, 3)
             .copy_from(&(-dpix_dq * rt));
-        let d_point = dpix_dq * rt;
+        let dpix_dx = dpix_dq * rt;
+        let d_point = match swing {
+            Some((r, dx_dpsi)) => {
+                d_camera.set_column(6, &(dpix_dx * dx_dpsi));
+                dpix_dx * r
+            }
+            None => dpix_dx,
+        };
         let mut d_global = SMatrix::<f64, 2, GLOBAL_DIM>::zeros();
         let d_rot = dpix_dp * skew(&p);
         d_global.fixed_view_mut::<2, 3>(0, 0).copy_from(&d_rot);
@@ -348,10 +419,11 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         })
     }
 
-    fn camera_plus(&self, cam: &SurveyCamera, delta: &SVector<f64, 6>) -> SurveyCamera {
+    fn camera_plus(&self, cam: &SurveyCamera, delta: &SVector<f64, CAMERA_DIM>) -> SurveyCamera {
         SurveyCamera {
             world_from_camera: cam.world_from_camera * exp(delta.fixed_rows::<3>(0).into_owned()),
             centre_m: cam.centre_m + delta.fixed_rows::<3>(3),
+            swing_rad: cam.swing_rad + delta[6],
         }
     }
 
@@ -369,13 +441,17 @@ impl BundleModel<6, GLOBAL_DIM> for SurveyModel {
         }
     }
 
-    fn camera_prior(&self, index: usize, cam: &SurveyCamera) -> Option<Prior<6>> {
+    fn camera_prior(&self, index: usize, cam: &SurveyCamera) -> Option<Prior<CAMERA_DIM>> {
         let pr = self.priors.get(index)?;
         let phi = (pr.world_from_camera.inverse() * cam.world_from_camera).scaled_axis();
         // ∂ log(R₀ᵀ R exp(δ)) / ∂δ ≈ J_r⁻¹(φ) ≈ I + ½ [φ]×
         let jr_inv = Matrix3::identity() + 0.5 * skew(&phi);
-        let mut residual = SVector::<f64, 6>::zeros();
-        let mut jacobian = SMatrix::<f64, 6, 6>::zeros();
+        let mut residual = SVector::<f64, CAMERA_DIM>::zeros();
+        let mut jacobian = SMatrix::<f64, CAMERA_DIM, CAMERA_DIM>::zeros();
+        // Not modelled, the swing has no observation and stays at 0 under a unit prior.
+        let s_swing = self.sigma_swing_rad.unwrap_or(1.0);
+        residual[6] = cam.swing_rad / s_swing;
+        jacobian[(6, 6)] = 1.0 / s_swing;
         for a in 0..3 {
             let s_att = pr.sigma_attitude_rad[a];
             let s_pos = pr.sigma_position_m[a];
@@ -457,6 +533,7 @@ mod tests {
         let cam = SurveyCamera {
             world_from_camera: UnitQuaternion::from_euler_angles(2.9, 0.2, 1.1),
             centre_m: Vector3::new(10.0, -4.0, 60.0),
+            swing_rad: 0.03,
         };
         let mut g = SurveyGlobal::from_camera(&camera);
         g.boresight = UnitQuaternion::from_euler_angles(0.01, -0.02, 0.005);
@@ -481,6 +558,12 @@ mod tests {
             // Knots at 0, 60, 120 s: the keyframe at 75 s lies between the second and the third.
             bias: BiasKnots::covering(0.0, 120.0, 60.0, 0.002, 120.0),
             point_priors: Vec::new(),
+            sigma_swing_rad: Some(0.05),
+            // The point hangs 12 m below a sloping chord and swings about it.
+            point_chords: vec![Chord::through(
+                x + Vector3::new(-150.0, 30.0, 10.0),
+                x + Vector3::new(200.0, -40.0, 14.0),
+            )],
         };
         let obs = Observation {
             camera: 0,
@@ -522,8 +605,12 @@ mod tests {
         let (m, cam, g, x, obs) = setup();
         let l = m.linearize(&obs, &cam, &g, &x).unwrap();
         let h = 1e-6;
-        for a in 0..6 {
-            let mut d = SVector::<f64, 6>::zeros();
+        assert!(
+            l.d_camera.column(6).norm() > 0.1,
+            "the swing moves the point"
+        );
+        for a in 0..CAMERA_DIM {
+            let mut d = SVector::<f64, CAMERA_DIM>::zeros();
             d[a] = h;
             let rp = m.residual(&obs, &m.camera_plus(&cam, &d), &g, &x).unwrap();
             d[a] = -h;
@@ -566,8 +653,8 @@ mod tests {
         let (m, cam, _, _, _) = setup();
         let p = m.camera_prior(0, &cam).unwrap();
         let h = 1e-6;
-        for a in 0..6 {
-            let mut d = SVector::<f64, 6>::zeros();
+        for a in 0..CAMERA_DIM {
+            let mut d = SVector::<f64, CAMERA_DIM>::zeros();
             d[a] = h;
             let rp = m
                 .camera_prior(0, &m.camera_plus(&cam, &d))
@@ -642,6 +729,42 @@ mod tests {
         assert!((l.d_camera * 2.0 - one.d_camera).norm() < 1e-9);
         assert!((l.d_point * 2.0 - one.d_point).norm() < 1e-9);
         assert!((l.d_global * 2.0 - one.d_global).norm() < 1e-9);
+    }
+
+    #[test]
+    fn a_swing_turns_the_point_about_its_chord_and_nothing_else() {
+        let (mut m, cam, _, x, _) = setup();
+        let chord = m.point_chords[0].unwrap();
+        let from_chord = |p: &Vector3<f64>| {
+            let r = p - chord.anchor_m;
+            (r - chord.axis.into_inner() * r.dot(&chord.axis)).norm()
+        };
+        let (swung, jac) = m.swung_point(0, &cam, &x);
+        assert!(jac.is_some());
+        // 0.03 rad about a chord about 12 m above: the point moves ≈ 0.36 m, its distance from the chord and
+        // its station along it stay.
+        assert!(
+            ((swung - x).norm() - 0.03 * from_chord(&x)).abs() < 1e-3,
+            "{}",
+            (swung - x).norm()
+        );
+        assert!((from_chord(&swung) - from_chord(&x)).abs() < 1e-9);
+        let along = |p: &Vector3<f64>| (p - chord.anchor_m).dot(&chord.axis);
+        assert!((along(&swung) - along(&x)).abs() < 1e-9);
+        // No chord for the point, or the swing not modelled: the point stays where it is.
+        assert_eq!(m.swung_point(1, &cam, &x), (x, None));
+        m.sigma_swing_rad = None;
+        assert_eq!(m.swung_point(0, &cam, &x), (x, None));
+        assert!(
+            m.linearize(&setup().4, &cam, &setup().2, &x)
+                .unwrap()
+                .d_camera
+                .column(6)
+                .norm()
+                == 0.0
+        );
+        assert!(Chord::through(x, x).is_none());
+        assert!(Chord::through(x, Vector3::new(f64::NAN, 0.0, 0.0)).is_none());
     }
 
     #[test]

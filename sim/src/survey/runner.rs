@@ -130,7 +130,9 @@ pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
 /// The ground settings the survey gives the ground: the survey preset (why each one:
 /// `sagscope_companion::config::SURVEY_GROUND_TOML`) and, when the scenario's IMU has a slowly varying attitude
 /// bias, its size and correlation time from the data sheet, carried into every sag's σ
-/// (`attitude_bias_in_sigma`; the bias is not estimated).
+/// (`attitude_bias_in_sigma`; the bias is not estimated); on a windy day (the scenario swings its conductors) the
+/// swing model an operator would switch on, at its fixed prior
+/// (`sagscope_companion::config::WINDY_SIGMA_SWING_DEG`, not the scenario's swing).
 pub fn ground_config_toml(s: &Scenario) -> String {
     let mut toml = sagscope_companion::config::SURVEY_GROUND_TOML.to_owned();
     let e = &s.sensors;
@@ -138,6 +140,12 @@ pub fn ground_config_toml(s: &Scenario) -> String {
         toml.push_str(&format!(
             "attitude_bias_in_sigma = true\nsigma_attitude_bias_deg = {:?}\nattitude_bias_tau_s = {:?}\n",
             e.attitude_bias_deg, e.attitude_bias_tau_s
+        ));
+    }
+    if s.wind.mean_swing_deg != 0.0 || s.wind.swing_amplitude_deg != 0.0 {
+        toml.push_str(&format!(
+            "sigma_swing_deg = {:?}\n",
+            sagscope_companion::config::WINDY_SIGMA_SWING_DEG
         ));
     }
     toml
@@ -447,7 +455,7 @@ mod tests {
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
 
     /// The ground gets the survey preset plus the scenario IMU's bias (size and correlation time) for the
-    /// sags' σ, and without a bias none of it.
+    /// sags' σ and, being windy, the swing model; without a bias or a wind none of it.
     #[test]
     fn the_ground_gets_the_imu_bias_for_the_sigma() {
         use sagscope_companion::config::GroundSettings;
@@ -457,6 +465,11 @@ mod tests {
             .unwrap()
             .solve;
         assert!(g.attitude_bias_in_sigma);
+        assert_eq!(
+            g.sigma_swing_deg,
+            sagscope_companion::config::WINDY_SIGMA_SWING_DEG,
+            "harsh is windy"
+        );
         assert_eq!(g.sigma_attitude_bias_deg, s.sensors.attitude_bias_deg);
         assert_eq!(g.attitude_bias_tau_s, s.sensors.attitude_bias_tau_s);
         assert_eq!(
@@ -468,10 +481,13 @@ mod tests {
             .solve;
         assert_eq!(g.min_score, preset.min_score);
         s.sensors.attitude_bias_deg = 0.0;
+        s.wind.mean_swing_deg = 0.0;
+        s.wind.swing_amplitude_deg = 0.0;
         let g = GroundSettings::from_toml(&ground_config_toml(&s))
             .unwrap()
             .solve;
         assert!(!g.attitude_bias_in_sigma);
+        assert_eq!(g.sigma_swing_deg, 0.0, "no wind, no swing");
     }
 
     /// The paper flight through the onboard's keyframe selector, configured as a survey configures it, on the
