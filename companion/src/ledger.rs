@@ -450,6 +450,32 @@ impl LedgerEnu {
             .min_by(|x, y| x.across_m.abs().total_cmp(&y.across_m.abs()))
     }
 
+    /// The attachment heights (ENU up) of each phase of span `span` at its two towers, `(at the first, at the
+    /// second)`, in the first tower's order: the same phase at the second tower by name, else by position,
+    /// else the first tower's height above ground. `None` when the span does not exist or either tower lists
+    /// no attachment height.
+    pub fn phase_attachments_z(&self, span: usize) -> Option<Vec<(f64, f64)>> {
+        let (a, b) = self.span_towers(span)?;
+        if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
+            return None;
+        }
+        Some(
+            a.attach_heights_m
+                .iter()
+                .enumerate()
+                .map(|(i, (name, ha))| {
+                    let hb = b
+                        .attach_heights_m
+                        .iter()
+                        .find(|(n, _)| n == name)
+                        .or_else(|| b.attach_heights_m.get(i))
+                        .map_or(*ha, |(_, h)| *h);
+                    (a.ground_m.z + ha, b.ground_m.z + hb)
+                })
+                .collect(),
+        )
+    }
+
     /// Vertical window `(low_m, high_m)` (ENU up) a conductor of span `span` can occupy at `along_m` from its
     /// first tower, from the ledger's attachment heights: from `margin_m` above the highest phase's
     /// attachment chord down to `margin_m` below the lowest phase's chord sagged by `max_sag_fraction` of the
@@ -462,23 +488,12 @@ impl LedgerEnu {
         max_sag_fraction: f64,
         margin_m: f64,
     ) -> Option<(f64, f64)> {
-        let (a, b) = self.span_towers(span)?;
+        let phases = self.phase_attachments_z(span)?;
         let (_, length_m) = self.span_axis(span)?;
-        if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
-            return None;
-        }
         let u = (along_m / length_m).clamp(0.0, 1.0);
-        let chord = |ha: f64, hb: f64| (a.ground_m.z + ha) * (1.0 - u) + (b.ground_m.z + hb) * u;
         let (mut low, mut high) = (f64::INFINITY, f64::NEG_INFINITY);
-        for (i, (_, ha)) in a.attach_heights_m.iter().enumerate() {
-            // The same phase at the far tower: by name, else by position.
-            let hb = b
-                .attach_heights_m
-                .iter()
-                .find(|(n, _)| *n == a.attach_heights_m[i].0)
-                .or_else(|| b.attach_heights_m.get(i))
-                .map_or(*ha, |(_, h)| *h);
-            let c = chord(*ha, hb);
+        for (za, zb) in phases {
+            let c = za * (1.0 - u) + zb * u;
             high = high.max(c);
             low = low.min(c - 4.0 * max_sag_fraction * length_m * u * (1.0 - u));
         }
@@ -495,28 +510,15 @@ impl LedgerEnu {
         p_m: &Vector3<f64>,
     ) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let (a, b) = self.span_towers(span)?;
-        if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
-            return None;
-        }
+        let phases = self.phase_attachments_z(span)?;
         let (dir, length_m) = self.span_axis(span)?;
         let coord = self.span_coord(span, p_m)?;
         let u = (coord.along_m / length_m).clamp(0.0, 1.0);
         let right = Vector2::new(dir.y, -dir.x) * coord.across_m;
-        let heights = a
-            .attach_heights_m
-            .iter()
-            .enumerate()
-            .map(|(i, (name, ha))| {
-                let hb = b
-                    .attach_heights_m
-                    .iter()
-                    .find(|(n, _)| n == name)
-                    .or_else(|| b.attach_heights_m.get(i))
-                    .map_or(*ha, |(_, h)| *h);
-                let (za, zb) = (a.ground_m.z + ha, b.ground_m.z + hb);
-                (za, zb, za * (1.0 - u) + zb * u)
-            });
-        let (above, below): (Vec<_>, Vec<_>) = heights.partition(|h| h.2 >= p_m.z);
+        let (above, below): (Vec<_>, Vec<_>) = phases
+            .into_iter()
+            .map(|(za, zb)| (za, zb, za * (1.0 - u) + zb * u))
+            .partition(|h| h.2 >= p_m.z);
         let (za, zb, _) = match above.iter().min_by(|x, y| x.2.total_cmp(&y.2)) {
             Some(h) => *h,
             None => *below.iter().max_by(|x, y| x.2.total_cmp(&y.2))?,

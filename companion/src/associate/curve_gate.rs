@@ -206,29 +206,6 @@ impl SplitMix {
     }
 }
 
-/// Attachment heights (ENU up) of each phase of a span, left to right; empty when the ledger has none.
-fn phase_anchors(ledger: &LedgerEnu, span: usize) -> Vec<(f64, f64)> {
-    let Some((a, b)) = ledger.span_towers(span) else {
-        return Vec::new();
-    };
-    if b.attach_heights_m.is_empty() {
-        return Vec::new();
-    }
-    a.attach_heights_m
-        .iter()
-        .enumerate()
-        .map(|(i, (name, ha))| {
-            let hb = b
-                .attach_heights_m
-                .iter()
-                .find(|(n, _)| n == name)
-                .or_else(|| b.attach_heights_m.get(i))
-                .map_or(*ha, |(_, h)| *h);
-            (a.ground_m.z + ha, b.ground_m.z + hb)
-        })
-        .collect()
-}
-
 /// The best-supported curve of the pool: `(curve, lateral centre, inliers)`.
 fn best_curve(
     pool: &Pool<'_>,
@@ -347,7 +324,7 @@ pub fn curve_gate(cands: &[Candidate], ledger: &LedgerEnu, cfg: &CurveGateConfig
                 .collect(),
             length_m,
         };
-        let mut anchors = phase_anchors(ledger, span);
+        let mut anchors = ledger.phase_attachments_z(span).unwrap_or_default();
         let named = !anchors.is_empty();
         let n_phases = if named { anchors.len() } else { cfg.max_phases };
         // (lateral centre, members) of each phase found.
