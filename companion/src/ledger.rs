@@ -452,8 +452,8 @@ impl LedgerEnu {
 
     /// The attachment heights (ENU up) of each phase of span `span` at its two towers, `(at the first, at the
     /// second)`, in the first tower's order: the same phase at the second tower by name, else by position,
-    /// else the first tower's height above ground. `None` when the span does not exist or either tower lists
-    /// no attachment height.
+    /// else the first tower's attachment height above the second tower's ground. `None` when the span does not
+    /// exist or either tower lists no attachment height.
     pub fn phase_attachments_z(&self, span: usize) -> Option<Vec<(f64, f64)>> {
         let (a, b) = self.span_towers(span)?;
         if a.attach_heights_m.is_empty() || b.attach_heights_m.is_empty() {
