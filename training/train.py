@@ -66,22 +66,28 @@ def photometric(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     return torch.where(keep, x, y).contiguous()
 
 
-def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator):
-    """Random 90° rotations and flips (label preserving), applied per batch."""
+def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator, w: torch.Tensor | None = None):
+    """Random 90° rotations and flips (label preserving), applied per batch to the crops, their
+    targets and their cell weights alike."""
     k = int(torch.randint(0, 4, (1,), generator=g))
-    x, y = torch.rot90(x, k, (2, 3)), torch.rot90(y, k, (2, 3))
-    if int(torch.randint(0, 2, (1,), generator=g)):
-        x, y = x.flip(3), y.flip(3)
-    return x, y
+    flip = bool(int(torch.randint(0, 2, (1,), generator=g)))
+
+    def t(a):
+        if a is None:
+            return None
+        a = torch.rot90(a, k, (2, 3))
+        return a.flip(3) if flip else a
+
+    return t(x), t(y), t(w)
 
 
-def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator):
+def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator, weights=None):
     """crop×crop windows at even offsets (so the stride-2 targets stay aligned; the net sees
     every even phase of its 16-px grid, as tiles at even origins do onboard);
     a fraction SPACER_CROP_P of them centred near a spacer when the tile has one (spacer pixels
     are rare: ≈ 1.4 % of the sim's tile pixels)."""
     n, h, w, _ = images.shape
-    xs, ys = [], []
+    xs, ys, ws = [], [], []
     for i in idx.tolist():
         cs = centres_by_tile.get(i)
         if cs and float(torch.rand(1, generator=g)) < SPACER_CROP_P:
@@ -95,23 +101,46 @@ def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator):
         y0 = min(max(0, y0 // 2 * 2), h - crop)
         xs.append(images[i, y0 : y0 + crop, x0 : x0 + crop])
         ys.append(targets[i, :, y0 // 2 : (y0 + crop) // 2, x0 // 2 : (x0 + crop) // 2])
+        if weights is not None:
+            ws.append(weights[i, :, y0 // 2 : (y0 + crop) // 2, x0 // 2 : (x0 + crop) // 2])
     x = torch.stack(xs).permute(0, 3, 1, 2).float().div_(255.0)
-    return x, torch.stack(ys)
+    return x, torch.stack(ys), (torch.stack(ws).float() if ws else None)
 
 
-def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Class-weighted soft cross-entropy + soft Dice on the spacer channel."""
+def instance_weights(instances: np.ndarray, ref_area_px: float, max_weight: float, stride: int = 2) -> np.ndarray:
+    """Per output cell loss weights that give small spacers a voice: a cell holding a pixel of a
+    spacer of `area` pixels weighs clamp(sqrt(ref_area_px / area), 1, max_weight), every other cell 1
+    (the largest weight of the cell's pixels). Without them a 150 px far spacer is a rounding error
+    beside an 8000 px near one, in the cross-entropy and in the Dice alike. N×1×(H/s)×(W/s) float16."""
+    n, h, w = instances.shape
+    out = np.ones((n, 1, h // stride, w // stride), np.float16)
+    for i in range(n):
+        inst = instances[i]
+        if not inst.any():
+            continue
+        area = np.bincount(inst.ravel()).astype(np.float32)
+        wk = np.clip(np.sqrt(ref_area_px / np.maximum(area, 1.0)), 1.0, max_weight)
+        wk[0] = 1.0
+        px = wk[inst]
+        out[i, 0] = px.reshape(h // stride, stride, w // stride, stride).max(axis=(1, 3))
+    return out
+
+
+def loss_fn(logits: torch.Tensor, target: torch.Tensor, cell_w: torch.Tensor | None = None) -> torch.Tensor:
+    """Class-weighted soft cross-entropy + soft Dice on the spacer channel; `cell_w` (N×1×h×w, from
+    `instance_weights`) weighs both per output cell."""
     logp = F.log_softmax(logits, dim=1)
     w = CLASS_WEIGHTS.view(1, 3, 1, 1)
-    ce = -(w * target * logp).sum(1).sum() / (w * target).sum(1).sum()
-    p = logp.exp()[:, 2]
-    t = target[:, 2]
-    dice = 1 - (2 * (p * t).sum() + 1) / (p.sum() + t.sum() + 1)
+    cw = torch.ones_like(logits[:, :1]) if cell_w is None else cell_w
+    ce = -(cw * w * target * logp).sum() / (cw * w * target).sum()
+    p = logp.exp()[:, 2:3]
+    t = target[:, 2:3]
+    dice = 1 - (2 * (cw * p * t).sum() + 1) / ((cw * p).sum() + (cw * t).sum() + 1)
     return ce + 0.5 * dice
 
 
 def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, seed: int, log, crop: int,
-          max_lr: float = 4e-3):
+          max_lr: float = 4e-3, balance_area_px: float = 0.0, balance_max: float = 4.0):
     torch.manual_seed(seed)
     g = torch.Generator().manual_seed(seed)
     images = torch.from_numpy(train_set["images"])  # N H W 3 u8
@@ -119,6 +148,10 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
     for t, cx, cy, _ in train_set["centres"]:
         centres_by_tile.setdefault(int(t), []).append((cx, cy))
     targets = torch.from_numpy(soft_targets(train_set["classes"]))
+    weights = None
+    if balance_area_px > 0:
+        weights = torch.from_numpy(instance_weights(train_set["instances"], balance_area_px, balance_max))
+        log(f"instance-balanced loss: weight sqrt({balance_area_px:.0f} px / area) in [1, {balance_max:g}]")
     n = len(images)
     steps_per_epoch = n // batch
     total_steps = steps_per_epoch * max_epochs
@@ -133,10 +166,10 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
         run = 0.0
         for b in range(steps_per_epoch):
             idx = perm[b * batch : (b + 1) * batch]
-            x, y = crops(images, targets, centres_by_tile, idx, crop, g)
-            x, y = augment(photometric(x, g), y, g)
+            x, y, w = crops(images, targets, centres_by_tile, idx, crop, g, weights)
+            x, y, w = augment(photometric(x, g), y, g, w)
             x = x.contiguous(memory_format=torch.channels_last)
-            loss = loss_fn(model(x), y)
+            loss = loss_fn(model(x), y, w)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             # One-cycle on progress = max(step fraction, time fraction): warm-up 5 %, cosine
@@ -236,11 +269,16 @@ def main():
     ap.add_argument("--export-only", action="store_true",
                     help="no training: export, quantize, evaluate the --resume weights "
                          "(training record from DATA/training.json)")
-    ap.add_argument("--channels", type=lambda v: [int(c) for c in v.split(",")], default=[32, 48, 64],
-                    help="widths at 1/4, 1/8 and 1/16 resolution, e.g. 40,80,128")
+    ap.add_argument("--channels", type=lambda v: [int(c) for c in v.split(",")], default=[32, 64, 96],
+                    help="widths at 1/4, 1/8 and 1/16 resolution (shipped since session 14: 32,64,96; "
+                         "before: 32,48,64)")
     ap.add_argument("--half-res", type=int, default=0, metavar="C2",
                     help="width of the 1/2-resolution stem branch and head (0: patchify stem, head at 1/4)")
     ap.add_argument("--lr", type=float, default=4e-3, help="peak learning rate")
+    ap.add_argument("--balance-area", type=float, default=1600.0, metavar="PX",
+                    help="instance-balanced loss: cells of a spacer of area A px weigh sqrt(PX / A), "
+                         "clamped to [1, --balance-max] (0: off, as before session 14)")
+    ap.add_argument("--balance-max", type=float, default=4.0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-textures", action="store_true",
                     help="no photo-textured land cover in the training split (training/textures.py)")
@@ -281,7 +319,7 @@ def main():
         model.load_state_dict(torch.load(args.resume))
         log(f"resumed from {args.resume}")
     info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model), channels=args.channels,
-                half_res=args.half_res)
+                half_res=args.half_res, balance_area_px=args.balance_area, balance_max=args.balance_max)
     log(f"model: {info}")
     if args.total_minutes:
         args.minutes = args.total_minutes - (time.time() - t_start) / 60 - POST_MINUTES
@@ -290,13 +328,14 @@ def main():
         tr = json.loads((args.data / "training.json").read_text())
     else:
         tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
-                   args.lr)
+                   args.lr, args.balance_area, args.balance_max)
         if args.resume and (args.data / "training.json").exists():
             prev = json.loads((args.data / "training.json").read_text())
             tr = dict(steps=prev["steps"] + tr["steps"], seconds=prev["seconds"] + tr["seconds"],
                       epochs=prev["epochs"] + tr["epochs"],
                       stages=prev.get("stages", [prev]) + [dict(tr, lr=args.lr, resumed=str(args.resume))])
         tr["command"] = command
+        tr["threads"] = args.threads
         (args.data / "training.json").write_text(json.dumps(tr, indent=2) + "\n")
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)

@@ -47,6 +47,11 @@ def test_finds_the_symmetry_centre(cx, cy):
 def test_no_centre_where_there_is_none():
     img = scene(47.3, 39.6)
     assert refine_centroid(img, 47.3 - 4.0, 39.6 + 13.0, 18.0) is None  # beyond the search square
+    # A start 6.4 px off: further than extent 18 lets the centre move (0.3 × 18 = 5.4 px), as onboard; with
+    # a larger extent the same start finds the centre.
+    assert refine_centroid(img, 47.3 - 6.0, 39.6 + 2.2, 18.0) is None
+    rx, ry = refine_centroid(img, 47.3 - 6.0, 39.6 + 2.2, 24.0)
+    assert np.hypot(rx - 47.3, ry - 39.6) < 0.3, (rx, ry)
     assert refine_centroid(img, 5.0, 5.0, 18.0) is None  # no disc fits
     assert refine_centroid(img, -3.0, 40.0, 18.0) is None
     assert refine_centroid(img, float("nan"), 40.0, 18.0) is None

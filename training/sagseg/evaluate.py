@@ -81,6 +81,8 @@ SYM_RADIUS_MARGIN_PX = 3.0
 SYM_MAX_RADIUS_PX = 32
 SYM_COARSE_SPAN = 12
 SYM_MIN_RADIUS_PX = 4
+SYM_MAX_MOVE_SHARE = 0.3
+SYM_MAX_MOVE_MIN_PX = 4.0
 SYM_FINE_STEP_PX = 0.25
 SYM_FINE_MOVES = 4
 
@@ -95,7 +97,8 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     """The centre of point symmetry of `image` (H×W×3 u8) near (x, y): integer pixels within
     `SYM_SEARCH_PX` (the disc's offsets thinned to a lattice of step R / `SYM_COARSE_SPAN`), then bilinear
     quarter pixels with every offset and a parabola per axis; `None` where the minimum is on
-    the search square's edge or the disc does not fit (the firmware's `symmetry::refine`)."""
+    the search square's edge, the disc does not fit, or the minimum is further from the start than
+    max(`SYM_MAX_MOVE_MIN_PX`, `SYM_MAX_MOVE_SHARE` × extent) (the firmware's `symmetry::refine`)."""
     h, w = image.shape[:2]
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(extent_px)):
         return None
@@ -161,8 +164,12 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
         den = a - 2 * b + c
         return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if np.isfinite(den) and den > 0 else 0.0
 
-    return (ox0 + px + st * vertex(g[1, 0], g[1, 1], g[1, 2]),
-            oy0 + py + st * vertex(g[0, 1], g[1, 1], g[2, 1]))
+    rx = ox0 + px + st * vertex(g[1, 0], g[1, 1], g[1, 2])
+    ry = oy0 + py + st * vertex(g[0, 1], g[1, 1], g[2, 1])
+    # Further from the start than the spacer's size allows: its conductors, not its centre.
+    if np.hypot(rx - x, ry - y) > max(SYM_MAX_MOVE_MIN_PX, SYM_MAX_MOVE_SHARE * extent_px):
+        return None
+    return (rx, ry)
 
 
 def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, filter_radius_px: float,

@@ -31,7 +31,7 @@ convolution or a depthwise one, which is what makes tract's int8 path cheap (see
 ## Why PyTorch (not burn)
 PyTorch is the faster path to a verified int8 model here: onnxruntime's static quantizer (the
 reference int8 runtime of the benchmark) works on PyTorch's ONNX export directly, the training
-loop is ≈ 100 lines, and its CPU kernels (channels_last, 2 threads) train this net at
+loop is ≈ 100 lines, and its CPU kernels (channels_last, {threads}) trained this net at
 {img_s:.0f} images/s. burn 0.22 would keep everything in Rust but its ONNX export is
 experimental and quantization would still go through onnxruntime's Python tooling.
 The cost is a 5.4 GB venv (`training/requirements.txt`, PyPI only has torch's CUDA build).
@@ -54,8 +54,8 @@ Training: AdamW, one-cycle LR 4e-3 over the epochs or the time budget, whichever
 rotations and flips, per-crop photometric randomisation on 80 % of the crops (channel gains, grey,
 contrast, brightness, gamma, polarity inversion: `train.photometric`, so the net keys on shape, not on
 the training covers' colours), loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
-class area fractions + 0.5 · soft Dice on the spacer channel; {steps} steps ({epochs:.1f} epochs),
-{train_s:.0f} s on 2 threads of the 2-core machine, shared with other work (torch {torch}). One command:
+class area fractions + 0.5 · soft Dice on the spacer channel{balance}; {steps} steps ({epochs:.1f} epochs),
+{train_s:.0f} s on {threads} of the 2-core machine, shared with other work (torch {torch}). One command:
 `{command}` (data, training, export,
 quantization, evaluation, fixtures, this card).
 
@@ -85,6 +85,15 @@ These are synthetic-data numbers: the paper's CM-Mask-RCNN AP 73.4 is on real im
 
 def _row(name, a, b, target, fmt="{:.1f}"):
     return f"| {name} | {fmt.format(a)} | {fmt.format(b)} | {target} |\n"
+
+
+def _balance_text(model: dict) -> str:
+    a = model.get("balance_area_px", 0.0)
+    if not a:
+        return ""
+    return (f", both weighted per output cell by the spacer's size (`train.instance_weights`: a cell of a"
+            f"\nspacer of area A px weighs √({a:.0f} px / A) clamped to [1, {model.get('balance_max', 4.0):g}], "
+            "every other cell 1, so a far spacer\ncounts about as much as a near one)")
 
 
 def write_model_card(models_dir: Path, m: dict) -> None:
@@ -117,6 +126,8 @@ def write_model_card(models_dir: Path, m: dict) -> None:
         filt=m["int8"]["filter"], visible=m["int8"].get("visible", "≥ 40 px visible"),
         command=m.get("command", "training/.venv/bin/python training/train.py --total-minutes 84"),
         textures=m["data"].get("textures") or "not used (not available when the data were made)",
+        balance=_balance_text(m["model"]),
+        threads="one thread" if tr.get("threads", 2) == 1 else f"{tr.get('threads', 2)} threads",
     )
     a, b = m["fp32"], m["int8"]
     text += _row("spacer mask AP", a["AP"], b["AP"], "—")

@@ -13,7 +13,10 @@
 //! thinned to a lattice of step `R / coarse_span` so that the search costs about the same for every
 //! size), then by bilinear interpolation on a quarter-pixel grid around the best one with every offset,
 //! and a parabola through the last three costs per axis. A minimum on the edge of the search square is not a minimum: the centroid is kept.
-//! So is it when the disc does not fit in the frame. Background clutter is not symmetric about the
+//! So is it when the disc does not fit in the frame, and when the minimum lies further from the centroid
+//! than the spacer's size allows (`max_move_share` of the extent, at least `max_move_min_px`): a small
+//! spacer's search square reaches past it onto its conductors, which are symmetric about every point
+//! of their midline (held-out tiles, session 14: 4 of 153 spacers were lost that way, none gained). Background clutter is not symmetric about the
 //! spacer and adds to `E` everywhere; it does not move the minimum as long as the spacer dominates
 //! the disc.
 
@@ -38,6 +41,10 @@ pub struct SymmetryConfig {
     pub coarse_span: u32,
     /// No refinement when less than this radius fits in the frame, pixels.
     pub min_radius_px: u32,
+    /// The centroid is kept when the refined centre is further from it than this share of the extent …
+    pub max_move_share: f64,
+    /// … or than this, whichever is larger, pixels.
+    pub max_move_min_px: f64,
 }
 
 impl Default for SymmetryConfig {
@@ -50,6 +57,8 @@ impl Default for SymmetryConfig {
             max_radius_px: 32,
             coarse_span: 12,
             min_radius_px: 4,
+            max_move_share: 0.3,
+            max_move_min_px: 4.0,
         }
     }
 }
@@ -151,7 +160,8 @@ pub fn refine(
     let ox = parabola_vertex(g[1][0], g[1][1], g[1][2]);
     let oy = parabola_vertex(g[0][1], g[1][1], g[2][1]);
     let out = Vector2::new(x + ox * FINE_STEP_PX, y + oy * FINE_STEP_PX);
-    out.iter().all(|v| v.is_finite()).then_some(out)
+    let max_move = (cfg.max_move_share * extent_px).max(cfg.max_move_min_px);
+    (out.iter().all(|v| v.is_finite()) && (out - start).norm() <= max_move).then_some(out)
 }
 
 /// The vertex of the parabola through (−1, a), (0, b), (1, c), clamped to ±½; 0 where it is not convex.
@@ -297,6 +307,16 @@ mod tests {
         // The spacer is beyond the search square (across the conductors: along them, two parallel
         // lines are symmetric about every point of their midline): the minimum lands on its edge.
         assert!(refine(&f, &Vector2::new(47.3 - 4.0, 39.6 + 13.0), 18.0, &cfg).is_none());
+        // A start 6.4 px off: further than extent 18 lets the centre move (0.3 × 18 = 5.4 px), so the
+        // centroid is kept; a looser share takes the centre found.
+        let start = Vector2::new(47.3 - 6.0, 39.6 + 2.2);
+        assert!(refine(&f, &start, 18.0, &cfg).is_none());
+        let loose = SymmetryConfig {
+            max_move_share: 0.4,
+            ..cfg
+        };
+        let r = refine(&f, &start, 18.0, &loose).unwrap();
+        assert!((r - Vector2::new(47.3, 39.6)).norm() < 0.15, "{r:?}");
         // Too near the border for any disc.
         assert!(refine(&f, &Vector2::new(5.0, 5.0), 18.0, &cfg).is_none());
         // Outside the frame, non-finite, or switched off.
