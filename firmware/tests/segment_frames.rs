@@ -120,22 +120,23 @@ fn detections_match_ground_truth() {
         out.tiles_skipped
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
-    // measured on this frame (13 spacers) with the onboard's extractor: recall 0.769 (10 of 13),
-    // median error 0.490 px with the symmetry-refined centres (session 10; mask centroids: 1.973 px),
-    // 119 detections kept (on the 600-tile test set: int8 recall 84 %, median 0.47 px refined, 1.47 px
-    // mask, see models/README.md). Until session 8 this test had its own simpler detector (≥ 3 conductor
+    // measured on this frame (13 spacers) with the onboard's extractor: recall 0.846 (11 of 13),
+    // median error 0.382 px with the symmetry-refined centres (session 14's model; mask centroids:
+    // 0.690 px), 90 detections kept (on the 600-tile test set: int8 recall 86 %, median 0.49 px refined,
+    // 1.11 px mask, see models/README.md). The session-10 model gave 10 of 13, 0.490 px refined and
+    // 1.973 px mask, 119 kept; until session 8 this test had its own simpler detector (≥ 3 conductor
     // cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted just below the
-    // measurement (recall: one spacer of slack, 9 of 13: the graph's float parts, the depthwise convs
+    // measurement (recall: one spacer of slack, 10 of 13: the graph's float parts, the depthwise convs
     // and adds, may round differently in another CPU's kernels), so a regression of the model or of
     // the runtime (tiling, normalisation, decoding, extraction; a broken runtime gives recall near 0)
     // fails, and so does a refinement that stops paying.
-    assert!(recall >= 9.0 / 13.0 - 1e-9, "recall {recall}");
-    assert!(median <= 0.8, "median centroid error {median} px");
+    assert!(recall >= 10.0 / 13.0 - 1e-9, "recall {recall}");
+    assert!(median <= 0.6, "median centroid error {median} px");
     assert!(
-        median < mask_median - 0.4,
+        median < mask_median - 0.2,
         "refined {median} px vs mask {mask_median} px"
     );
-    assert!(dets.len() <= 140, "{} detections kept", dets.len());
+    assert!(dets.len() <= 110, "{} detections kept", dets.len());
 }
 
 #[test]
