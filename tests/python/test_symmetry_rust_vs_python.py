@@ -71,8 +71,10 @@ def test_rust_and_python_find_the_same_centres(symmetry_refine_bin):
         assert np.hypot(p[0] - r[0], p[1] - r[1]) < 1e-3, (x, y, e, p, r)
         if truth is not None and np.hypot(x - truth[0], y - truth[1]) <= 3.0:
             gains.append(np.hypot(x - truth[0], y - truth[1]) - np.hypot(p[0] - truth[0], p[1] - truth[1]))
-    # Neither refines everything nor nothing (measured: 115 of 198), and the refining moves towards the truth.
+    # Neither refines everything nor nothing (measured: 79 of 198 since session 14's bound on the move, which
+    # keeps the start where it is further than max(4 px, 0.3 × extent) from the centre found; 115 before), and
+    # the refining moves towards the truth.
     print(f"{n_found} of {len(pts)} refined; median gain {np.median(gains):.2f} px over {len(gains)}")
-    assert n_found >= 0.4 * len(pts), n_found
+    assert n_found >= 0.3 * len(pts), n_found
     assert n_found <= 0.9 * len(pts), n_found
     assert len(gains) >= 20 and np.median(gains) > 0.5, (len(gains), np.median(gains) if gains else None)
