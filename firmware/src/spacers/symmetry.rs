@@ -17,8 +17,8 @@
 //! than the spacer's size allows (`max_move_share` of the extent, at least `max_move_min_px`): a small
 //! spacer's search square reaches past it onto its conductors, which are symmetric about every point
 //! of their midline (held-out tiles, session 14: 4 of 153 spacers were lost that way, none gained).
-//! Background clutter is not symmetric about the spacer and adds to `E` everywhere; it does not move the minimum as long as the spacer dominates
-//! the disc.
+//! Background clutter is not symmetric about the spacer and adds to `E` everywhere; it does not move
+//! the minimum as long as the spacer dominates the disc.
 
 use nalgebra::Vector2;
 
