@@ -84,9 +84,10 @@ fn int8_model_in_tract_matches_onnxruntime() {
     // Issue target: 99.9 %. NOT met. Measured with the committed model (session 14): 99.510 %
     // (321 of 65 536 cells differ; session 10's: 99.477 %; the one before, with quantized depthwise
     // convs: 99.844 %). The differences are one-LSB requantization differences between tract
-    // (Q0.31 fixed-point scales, x · 1/scale) and onnxruntime (f32 scales, x / scale) that flip near-tie cells; every float island (the
-    // depthwise convs stay float, see `training/sagseg/quantize.py`) adds a Q/DQ step. Guarded
-    // just below the measurement, so a change of the runtime's int8 path fails.
+    // (Q0.31 fixed-point scales, x · 1/scale) and onnxruntime (f32 scales, x / scale) that flip
+    // near-tie cells; every float island (the depthwise convs stay float, see
+    // `training/sagseg/quantize.py`) adds a Q/DQ step. Guarded just below the measurement, so a
+    // change of the runtime's int8 path fails.
     assert!(
         frac >= 0.994,
         "argmax agreement {frac:.5} ({agree}/{total})"
