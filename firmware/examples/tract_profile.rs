@@ -10,6 +10,7 @@
 //! This is how the SSE/AVX transition stall in tract-linalg's AVX2 int8 kernel was found
 //! (`vendor/README.md`).
 
+use sagscope_firmware::segment::runtime::concrete_model;
 use std::collections::HashMap;
 use std::time::Instant;
 use tract_onnx::prelude::*;
@@ -29,15 +30,11 @@ fn main() -> TractResult<()> {
         .unwrap_or(5)
         .max(1);
 
-    // Same preparation as `Segmenter::load`: drop the declared shapes, fix a concrete input.
-    let mut model = tract_onnx::onnx().model_for_path(&path)?;
-    for id in 0..model.nodes().len() {
-        for slot in 0..model.nodes()[id].outputs.len() {
-            model.set_outlet_fact(OutletId::new(id, slot), InferenceFact::default())?;
-        }
-    }
-    let model = model.with_input_fact(0, f32::fact([1, 3, side, side]).into())?;
-    let plan = model.into_optimized()?.into_runnable()?;
+    // The plan `Segmenter` builds for a tile of this size.
+    let model = tract_onnx::onnx().model_for_path(&path)?;
+    let plan = concrete_model(&model, side as u32, side as u32)?
+        .into_optimized()?
+        .into_runnable()?;
     let input: Tensor =
         tract_ndarray::Array4::<f32>::from_shape_fn((1, 3, side, side), |(_, c, y, x)| {
             ((x * 7 + y * 13 + c * 29) % 255) as f32 / 255.0

@@ -289,7 +289,7 @@ impl Segmenter {
 /// The model with every shape fact it declared dropped and a concrete `[1, 3, h, w]` input:
 /// onnxruntime's quantizer writes intermediate shapes with a symbolic batch `n`, which tract
 /// would otherwise refuse to unify with the concrete batch of 1.
-fn concrete_model(model: &InferenceModel, w: u32, h: u32) -> TractResult<InferenceModel> {
+pub fn concrete_model(model: &InferenceModel, w: u32, h: u32) -> TractResult<InferenceModel> {
     let mut m = model.clone();
     for id in 0..m.nodes().len() {
         for slot in 0..m.nodes()[id].outputs.len() {
