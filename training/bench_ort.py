@@ -4,12 +4,16 @@
 Times the same cases as the Rust bench: one 256×256 tile, and a full 3840×2160 frame cut
 into the same 512-px tiles with 32 px overlap (40 tiles, no skipping), 1 and 2 intra-op
 threads, fp32 and int8. Writes `models/bench_ort.json` ({"int8/tile256/1": ms, ...}).
+The sessions are `sagseg.evaluate.session`: the graph as written (tract's semantics). The int8
+model is also timed with onnxruntime's default transformers (`int8_ort_default/...`), which
+quantize its float depthwise convs and head: a different, faster computation, for reference.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -17,6 +21,8 @@ import numpy as np
 import onnxruntime as ort
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "training"))
+from sagseg.evaluate import session  # noqa: E402
 
 
 def tile_origins(length: int, tile: int, overlap: int, stride: int = 2) -> list[int]:
@@ -52,13 +58,16 @@ def main():
     frame = rng.random((1, 3, 2160, 3840), dtype=np.float32)
     xs, ys = tile_origins(3840, 512, 32), tile_origins(2160, 512, 32)
     res = {}
-    for model in ("fp32", "int8"):
-        path = args.models / f"spacer-seg-{model}.onnx"
+    for model in ("fp32", "int8", "int8_ort_default"):
+        path = args.models / f"spacer-seg-{model.split('_')[0]}.onnx"
         for threads in (1, 2):
-            so = ort.SessionOptions()
-            so.intra_op_num_threads = threads
-            so.inter_op_num_threads = 1
-            s = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+            if model == "int8_ort_default":
+                so = ort.SessionOptions()
+                so.intra_op_num_threads = threads
+                so.inter_op_num_threads = 1
+                s = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+            else:
+                s = session(str(path), threads)
             res[f"{model}/tile256/{threads}"] = median_ms(lambda: s.run(None, {"image": tile}), 3 if args.quick else 15)
 
             def full():
@@ -67,7 +76,7 @@ def main():
                         s.run(None, {"image": np.ascontiguousarray(frame[:, :, y : y + 512, x : x + 512])})
 
             res[f"{model}/frame4k/{threads}"] = median_ms(full, 1 if args.quick else 3)
-            print(model, threads, {k: round(v, 1) for k, v in res.items() if k.startswith(model)}, flush=True)
+            print(model, threads, {k: round(v, 1) for k, v in res.items() if k.split("/")[0] == model}, flush=True)
     (args.models / "bench_ort.json").write_text(json.dumps(res, indent=2) + "\n")
 
 

@@ -81,15 +81,15 @@ fn int8_model_in_tract_matches_onnxruntime() {
         total > 0 && spacer_cells > 0,
         "fixtures must contain spacers"
     );
-    // Issue target: 99.9 %. NOT met. Measured with the committed model (session 14): 99.510 %
-    // (321 of 65 536 cells differ; session 10's: 99.477 %; the one before, with quantized depthwise
-    // convs: 99.844 %). The differences are one-LSB requantization differences between tract
-    // (Q0.31 fixed-point scales, x · 1/scale) and onnxruntime (f32 scales, x / scale) that flip
-    // near-tie cells; every float island (the depthwise convs stay float, see
-    // `training/sagseg/quantize.py`) adds a Q/DQ step. Guarded just below the measurement, so a
-    // change of the runtime's int8 path fails.
+    // Issue target: 99.9 %. Met: 100 % with the committed model (session 16: 65 536 of 65 536
+    // cells). Until session 16 it was 99.51 %: onnxruntime's AVX2 u8 × s8 kernel saturated (the
+    // reference, not tract, was off; the model now has s8 activations, see
+    // `training/sagseg/quantize.py`) and its `WeightBiasQuantization` transformer quantized the
+    // float depthwise convs (the reference sessions now run the graph as written,
+    // `training/sagseg/evaluate.py`). What can still differ is the rounding of a requantization
+    // (tract's Q0.31 fixed-point scale against onnxruntime's f32 one) on a near-tie output.
     assert!(
-        frac >= 0.994,
+        frac >= 0.999,
         "argmax agreement {frac:.5} ({agree}/{total})"
     );
 }

@@ -121,9 +121,10 @@ fn detections_match_ground_truth() {
     );
     // Issue targets: recall >= 0.98, median <= 0.5 px. The committed model does NOT meet them:
     // measured on this frame (13 spacers) with the onboard's extractor: recall 0.846 (11 of 13),
-    // median error 0.382 px with the symmetry-refined centres (session 14's model; mask centroids:
-    // 0.690 px), 90 detections kept (on the 600-tile test set: int8 recall 86 %, median 0.49 px refined,
-    // 1.11 px mask, see models/README.md). The session-10 model gave 10 of 13, 0.490 px refined and
+    // median error 0.382 px with the symmetry-refined centres (session 14's model, and the same with
+    // session 16's s8-activation quantization of it; mask centroids: 0.690 px), 90 detections kept (on
+    // the 600-tile test set: int8 recall 86 %, median 0.49 px refined, 1.17 px mask, see
+    // models/README.md). The session-10 model gave 10 of 13, 0.490 px refined and
     // 1.973 px mask, 119 kept; until session 8 this test had its own simpler detector (≥ 3 conductor
     // cells within 24 px, no split), which gave recall 0.615 and 0.875 px. Asserted just below the
     // measurement (recall: one spacer of slack, 10 of 13: the graph's float parts, the depthwise convs

@@ -150,9 +150,9 @@ struct SurveyCli {
     /// Scenario override `key.path=value` (repeatable), e.g. `--set flight.altitude_m=50`.
     #[arg(long = "set")]
     sets: Vec<String>,
-    /// The ONNX segmenter. Default: the fp32 export of the shipped model, which tract 0.23 runs
-    /// about 6× faster than the int8 file (`models/README.md`); pass
-    /// `--model models/spacer-seg-int8.onnx` for the quantized one.
+    /// The ONNX segmenter. Default: the fp32 export of the shipped model, which tract 0.23 (with
+    /// the vendored patches) runs 1.2–1.5× faster than the int8 file on AVX2 without VNNI
+    /// (`models/README.md`); pass `--model models/spacer-seg-int8.onnx` for the quantized one.
     #[arg(long, default_value = "models/spacer-seg-fp32.onnx")]
     model: PathBuf,
     /// Kill the ground after this many frames and start it again (restart test).

@@ -211,7 +211,8 @@ fn onboard_detection_on_rendered_sim_frames() {
 // (sessions 3–9): recall 33 % (4 of 12), mean error 6.5 / 6.6 px — the refinement brings two or three
 // spacers inside the 8 px match radius. Session 14 (wider deep layers, size-balanced loss, the
 // refinement's move bounded by the spacer's size): int8 recall 58 % (7 of 12), fp32 75 % (9), 12.7 /
-// 13.0 false detections per window, mean centroid error 0.18 / 0.20 px (max 0.34 px). The false
+// 13.0 false detections per window, mean centroid error 0.18 / 0.20 px (max 0.34 px); the same with
+// session 16's int8 file (s8 activations: 7 of 12, 12.67 per window, 0.18 px). The false
 // detections are on tower lattice members and road markings; the ground's association gates remove
 // them. The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are not met. Asserted with one
 // spacer of slack (the int8 model's 7 of 12), the false detections and the error with some room.

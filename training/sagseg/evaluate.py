@@ -24,11 +24,22 @@ from .data import cell_labels
 STRIDE = 2
 
 
+# onnxruntime (≥ 1.2x) graph transformers that change what a quantized graph computes.
+# `WeightBiasQuantization` quantizes the float weights and bias of every Conv fed by a
+# DequantizeLinear to int8: in the int8 model it turns the depthwise convs and the logits head,
+# which the graph (and tract) run in float, into int8 ones, and tract and onnxruntime then
+# disagree on 0.5 % of the argmax cells. With it disabled onnxruntime computes the graph as
+# written. Every onnxruntime session of the project (evaluation, fixtures, benchmark, tests) is
+# made by `session`.
+ORT_DISABLED_OPTIMIZERS = ["WeightBiasQuantization"]
+
+
 def session(path: str, threads: int = 2) -> ort.InferenceSession:
     so = ort.SessionOptions()
     so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
-    return ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(path, so, providers=["CPUExecutionProvider"],
+                                disabled_optimizers=ORT_DISABLED_OPTIMIZERS)
 
 
 def run_logits(sess: ort.InferenceSession, images: np.ndarray, batch: int = 8) -> np.ndarray:

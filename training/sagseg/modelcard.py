@@ -65,6 +65,12 @@ onnxruntime `quantize_static`, {qformat}; ops quantized: {qops}; activations {qa
 DepthToSpace ops stay float between DequantizeLinear / QuantizeLinear. Before quantization the BN-folded
 export is cross-layer equalized (`model.equalize_channels`: depthwise output channel c ÷ s_c, the next 1×1's
 input channel c × s_c, same function): without it per-tensor weights cost 12 AP points.
+Activations are s8, not onnxruntime's default u8: its AVX2 u8 × s8 kernel adds pairs of products
+in saturating 16-bit lanes, which put 4 % of the stem's outputs up to 30 steps off on a CPU without
+VNNI, while s8 × s8 is exact there, with VNNI, and in tract (`sagseg/quantize.py`). onnxruntime
+runs the graph as written (`evaluate.session` disables its `WeightBiasQuantization` transformer,
+which would quantize the float depthwise convs and head): its int8 output is then the same on any
+CPU, and tract's is identical to it on every fixture cell (`firmware/tests/segment_fixtures.rs`).
 
 ## Metrics (held-out synthetic test set, pycocotools)
 Post-processing as onboard: 8-connected components of the spacer class at stride 2, centroid
@@ -151,9 +157,7 @@ def write_model_card(models_dir: Path, m: dict) -> None:
     if "scored" in m:
         sc = m["scored"]
         text += (f"Scored by `{sc['command']}` on {sc['date']} ({sc['cpu']}; the weights are the trained\n"
-                 "ones above). onnxruntime's int8 kernels differ between CPUs (AVX2's u8×s8 multiply-add\n"
-                 "saturates, AVX-512 VNNI's does not), so the int8 column moves by a few tenths of a point\n"
-                 "from one machine to another; the fp32 column does not.\n")
+                 "ones above; the int8 column is exact integer arithmetic, the same on any CPU).\n")
     bench = models_dir / "bench.md"
     text += "\n## Speed: tract vs onnxruntime\n"
     if bench.exists():

@@ -1,10 +1,21 @@
 """Static int8 quantization with onnxruntime, in the form tract 0.23 runs as real int8 kernels.
 
 QOperator format, only Conv (and the Relu that follow them, which onnxruntime folds into the
-QLinearConv output range) quantized: the result is chains of QLinearConv with u8 activations
+QLinearConv output range) quantized: the result is chains of QLinearConv with s8 activations
 and a few float islands (the residual Add and DepthToSpace), each entered through
 DequantizeLinear and left through QuantizeLinear. No QLinearAdd / QLinearConcat (Microsoft-only
 ops that tract rejects) and no QDQ pairs (tract 0.23 does not fuse them).
+
+Activations are **s8** (asymmetric), weights s8 symmetric, both per tensor. With u8 activations
+(onnxruntime's default, shipped until session 16) onnxruntime's AVX2 u8×s8 kernel adds pairs of
+products in saturating 16-bit lanes (`vpmaddubsw`): on an AVX2 CPU without VNNI 4 % of the stem's
+outputs came out up to 30 steps off the exact result (the patchify stem sees u8 pixels up to 255
+against weights up to 127), so the int8 metrics and the fixtures were those of a saturated
+network that tract (exact) does not compute, and tract agreed with them on 99.51 % of the cells.
+s8 × s8 is exact in onnxruntime on AVX2 and VNNI alike and costs tract nothing (its AVX2 kernel
+is i8 × i8 either way): tract and onnxruntime then agree on every fixture cell. Asymmetric u8
+weights are exact too but need per-pixel activation sums in tract (3.3× slower); 7-bit weights
+(`reduce_range`) avoid the saturation but cost 1 AP point.
 """
 
 from __future__ import annotations
@@ -44,7 +55,7 @@ def quantize(
         quant_format=QuantFormat.QOperator,
         op_types_to_quantize=["Conv", "Relu"],
         per_channel=per_channel,
-        activation_type=QuantType.QUInt8,
+        activation_type=QuantType.QInt8,
         weight_type=weight_type,
         calibrate_method=method,
         extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
@@ -54,7 +65,7 @@ def quantize(
     return {
         "format": "QOperator (QLinearConv; Add, DepthToSpace and the float_nodes stay float)",
         "ops_quantized": "Conv, Relu (folded), except float_nodes",
-        "activations": "uint8 asymmetric, per tensor",
+        "activations": "int8 asymmetric, per tensor",
         "weights": f"{weight_type.name} symmetric, {'per channel' if per_channel else 'per tensor'}",
         "calibration": method.name,
         "float_nodes": list(exclude or []),
