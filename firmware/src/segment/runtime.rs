@@ -24,10 +24,22 @@ struct TilePlan {
     out_h_cells: usize,
 }
 
+/// How a tile's pixels enter the network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum InputForm {
+    /// The model's own input: float32 `value / 255`.
+    Float,
+    /// An int8 model whose input QuantizeLinear maps every pixel value `v` to exactly
+    /// `v + zero_point` (scale 1/255): the tile is written in that type and the QuantizeLinear
+    /// is cut off, which saves the float tile and the quantization pass. Same result, bit for bit.
+    Quantized { signed: bool, zero_point: i32 },
+}
+
 /// The spacer segmenter (see the [module docs](super)).
 pub struct Segmenter {
     config: SegmenterConfig,
     model: InferenceModel,
+    input: InputForm,
     stride: u32,
     plans: Mutex<HashMap<(u32, u32), TilePlan>>,
 }
@@ -70,10 +82,32 @@ impl Segmenter {
     }
 
     fn from_model(model: InferenceModel, config: SegmenterConfig) -> Result<Self, SegmentError> {
+        Self::from_model_with(model, config, true)
+    }
+
+    /// `quantized_entry`: cut off an int8 model's input QuantizeLinear where that is exact
+    /// ([`InputForm::Quantized`]); false keeps the float entry (tests compare the two).
+    fn from_model_with(
+        model: InferenceModel,
+        config: SegmenterConfig,
+        quantized_entry: bool,
+    ) -> Result<Self, SegmentError> {
         let tile = config.tile_px;
+        let (model, input) = match quantized_entry.then(|| exact_input_quantizer(&model)) {
+            Some(Some((outlet, form))) => {
+                let cut = cut_input_at(model, outlet, form).map_err(|e| SegmentError::Plan {
+                    width_px: tile,
+                    height_px: tile,
+                    reason: format!("{e:#}"),
+                })?;
+                (cut, form)
+            }
+            _ => (model, InputForm::Float),
+        };
         let mut seg = Self {
             config,
             model,
+            input,
             stride: 1,
             plans: Mutex::new(HashMap::new()),
         };
@@ -230,7 +264,7 @@ impl Segmenter {
                 let Some(tile) = to_run.get(k) else {
                     return Ok(());
                 };
-                let input = tile_input(frame, tile, grid.tile_w_px, grid.tile_h_px);
+                let input = tile_input(frame, tile, grid.tile_w_px, grid.tile_h_px, self.input);
                 let infer_err = |e: TractError| SegmentError::Inference {
                     x_px: tile.x_px,
                     y_px: tile.y_px,
@@ -288,22 +322,112 @@ impl Segmenter {
 
 /// The model with every shape fact it declared dropped and a concrete `[1, 3, h, w]` input:
 /// onnxruntime's quantizer writes intermediate shapes with a symbolic batch `n`, which tract
-/// would otherwise refuse to unify with the concrete batch of 1.
+/// would otherwise refuse to unify with the concrete batch of 1. The input keeps its datum type
+/// where the model states one (float32 otherwise).
 pub fn concrete_model(model: &InferenceModel, w: u32, h: u32) -> TractResult<InferenceModel> {
+    use tract_onnx::tract_hir::infer::Factoid;
+    let dt = model
+        .input_fact(0)?
+        .datum_type
+        .concretize()
+        .unwrap_or_else(f32::datum_type);
     let mut m = model.clone();
     for id in 0..m.nodes().len() {
         for slot in 0..m.nodes()[id].outputs.len() {
             m.set_outlet_fact(OutletId::new(id, slot), InferenceFact::default())?;
         }
     }
-    m.with_input_fact(0, f32::fact([1, 3, h as usize, w as usize]).into())
+    m.with_input_fact(
+        0,
+        InferenceFact::dt_shape(dt, [1, 3, h as usize, w as usize]),
+    )
 }
 
-/// The network input for one tile: NCHW float32 RGB, `value / 255`, pixels past the frame
-/// edge replicated from the nearest edge pixel (exactly what training does at borders).
-fn tile_input(frame: &RgbFrame, tile: &Tile, w: u32, h: u32) -> Tensor {
+/// The model's input QuantizeLinear, when it maps every u8 pixel value `v` (fed as `v / 255`)
+/// to exactly `v + zero_point` under both roundings in use (onnxruntime divides by the scale,
+/// tract multiplies by its reciprocal), with no saturation: its output outlet and the form.
+fn exact_input_quantizer(model: &InferenceModel) -> Option<(OutletId, InputForm)> {
+    use tract_onnx::tract_core::ops::konst::Const;
+    let input = *model.input_outlets().ok()?.first()?;
+    let [inlet] = model.outlet_successors(input) else {
+        return None;
+    };
+    let q = model.node(inlet.node);
+    if q.op.name().as_ref() != "QuantizeLinear" || inlet.slot != 0 || q.inputs.len() != 3 {
+        return None;
+    }
+    let konst = |o: OutletId| model.node(o.node).op_as::<Const>().map(|c| c.val().clone());
+    let scale = konst(q.inputs[1])?.cast_to_scalar::<f32>().ok()?;
+    let zp = konst(q.inputs[2])?;
+    let (signed, zero_point, lo, hi) = if zp.datum_type() == i8::datum_type() {
+        (true, zp.cast_to_scalar::<i32>().ok()?, -128, 127)
+    } else if zp.datum_type() == u8::datum_type() {
+        (false, zp.cast_to_scalar::<i32>().ok()?, 0, 255)
+    } else {
+        return None;
+    };
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    let exact = (0..=255u8).all(|v| {
+        let x = f32::from(v) / 255.0;
+        let want = i32::from(v) + zero_point;
+        (lo..=hi).contains(&want)
+            && [x / scale, x * (1.0 / scale)]
+                .iter()
+                .all(|q| q.round_ties_even() as i32 + zero_point == want)
+    });
+    exact.then_some((
+        OutletId::new(q.id, 0),
+        InputForm::Quantized { signed, zero_point },
+    ))
+}
+
+/// `model` with `outlet` as its input (a Source of the quantized type) and what fed it gone.
+fn cut_input_at(
+    mut model: InferenceModel,
+    outlet: OutletId,
+    form: InputForm,
+) -> TractResult<InferenceModel> {
+    let dt = match form {
+        InputForm::Quantized { signed: true, .. } => i8::datum_type(),
+        InputForm::Quantized { signed: false, .. } => u8::datum_type(),
+        InputForm::Float => f32::datum_type(),
+    };
+    model.set_input_outlets(&[outlet])?;
+    model.set_outlet_fact(outlet, InferenceFact::dt(dt))?;
+    // Compaction drops the float Source and the quantizer's constants and turns the
+    // QuantizeLinear, now an input, into a Source.
+    model.compact()?;
+    Ok(model)
+}
+
+/// The network input for one tile in the model's input form, pixels past the frame edge
+/// replicated from the nearest edge pixel (exactly what training does at borders).
+fn tile_input(frame: &RgbFrame, tile: &Tile, w: u32, h: u32, form: InputForm) -> Tensor {
+    match form {
+        InputForm::Float => fill_tile(frame, tile, w, h, |v| f32::from(v) / 255.0),
+        InputForm::Quantized {
+            signed: true,
+            zero_point,
+        } => fill_tile(frame, tile, w, h, |v| (i32::from(v) + zero_point) as i8),
+        InputForm::Quantized {
+            signed: false,
+            zero_point,
+        } => fill_tile(frame, tile, w, h, |v| (i32::from(v) + zero_point) as u8),
+    }
+}
+
+/// NCHW `[1, 3, h, w]` tile of `map(pixel value)`.
+fn fill_tile<T: Datum + Copy + Default>(
+    frame: &RgbFrame,
+    tile: &Tile,
+    w: u32,
+    h: u32,
+    map: impl Fn(u8) -> T,
+) -> Tensor {
     let (w, h) = (w as usize, h as usize);
-    let mut arr = tract_ndarray::Array4::<f32>::zeros((1, 3, h, w));
+    let mut arr = tract_ndarray::Array4::<T>::default((1, 3, h, w));
     let fw = frame.width_px as usize;
     let fh = frame.height_px as usize;
     if let Some(buf) = arr.as_slice_mut() {
@@ -315,12 +439,92 @@ fn tile_input(frame: &RgbFrame, tile: &Tile, w: u32, h: u32) -> Tensor {
                 let i = (y * fw + x) * 3;
                 if let Some(px) = frame.data.get(i..i + 3) {
                     let o = ty * w + tx;
-                    buf[o] = f32::from(px[0]) / 255.0;
-                    buf[plane + o] = f32::from(px[1]) / 255.0;
-                    buf[2 * plane + o] = f32::from(px[2]) / 255.0;
+                    buf[o] = map(px[0]);
+                    buf[plane + o] = map(px[1]);
+                    buf[2 * plane + o] = map(px[2]);
                 }
             }
         }
     }
     arr.into_tensor()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn models() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
+    }
+
+    fn load(name: &str, quantized_entry: bool) -> Segmenter {
+        let cfg = SegmenterConfig {
+            tile_px: 256,
+            overlap_px: 0,
+            threads: 1,
+            skip_empty_tiles: false,
+            ..SegmenterConfig::default()
+        };
+        let model = tract_onnx::onnx()
+            .model_for_path(models().join(name))
+            .unwrap();
+        Segmenter::from_model_with(model, cfg, quantized_entry).unwrap()
+    }
+
+    fn fixture(name: &str) -> RgbFrame {
+        let img = image::open(models().join(format!("fixtures/{name}.png")))
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = img.dimensions();
+        RgbFrame::new(w, h, img.into_raw()).unwrap()
+    }
+
+    #[test]
+    fn int8_model_takes_its_pixels_quantized_with_the_same_result() {
+        let cut = load("spacer-seg-int8.onnx", true);
+        let float = load("spacer-seg-int8.onnx", false);
+        assert_eq!(
+            cut.input,
+            InputForm::Quantized {
+                signed: true,
+                zero_point: -128
+            }
+        );
+        assert_eq!(float.input, InputForm::Float);
+        for name in ["tile00", "tile01"] {
+            // 256² fixture tiles, plus a frame that needs edge replication.
+            let f = fixture(name);
+            let a = cut.segment_frame(&f).unwrap();
+            let b = float.segment_frame(&f).unwrap();
+            assert_eq!(a.classes, b.classes, "{name}");
+            assert_eq!(a.spacer_prob, b.spacer_prob, "{name}");
+            let small = RgbFrame::new(200, 150, f.data[..200 * 150 * 3].to_vec()).unwrap();
+            let a = cut.segment_frame(&small).unwrap();
+            let b = float.segment_frame(&small).unwrap();
+            assert_eq!(a.classes, b.classes, "{name} (200×150)");
+            assert_eq!(a.spacer_prob, b.spacer_prob, "{name} (200×150)");
+        }
+    }
+
+    #[test]
+    fn an_input_quantizer_that_is_not_exact_stays() {
+        use tract_onnx::tract_core::ops::konst::Const;
+        let mut model = tract_onnx::onnx()
+            .model_for_path(models().join("spacer-seg-int8.onnx"))
+            .unwrap();
+        assert!(exact_input_quantizer(&model).is_some());
+        let input = model.input_outlets().unwrap()[0];
+        let q = model.outlet_successors(input)[0].node;
+        let scale = model.node(q).inputs[1].node;
+        // 1/254: pixel 255 would quantize to 256 − 128, past i8.
+        model.node_mut(scale).op = Box::new(Const::new(tensor0(1.0f32 / 254.0).into()).unwrap());
+        assert_eq!(exact_input_quantizer(&model), None);
+        model.node_mut(scale).op = Box::new(Const::new(tensor0(1.0f32 / 255.0).into()).unwrap());
+        assert!(exact_input_quantizer(&model).is_some());
+    }
+
+    #[test]
+    fn fp32_model_keeps_its_float_input() {
+        assert_eq!(load("spacer-seg-fp32.onnx", true).input, InputForm::Float);
+    }
 }
