@@ -12,6 +12,8 @@ SAGSEG_BENCH_MD="$PWD/models/bench.md.tmp" cargo bench -p sagscope-firmware --be
   echo "tract-onnx 0.23.10 (release, one tract plan per tile size), onnxruntime $("$PY" -c 'import onnxruntime as o; print(o.__version__)') CPU EP."
   echo "Full frame = 3840×2160 in 512-px tiles with 32 px overlap (40 tiles); tile256 = one 256×256 tile."
   echo "frame4k_skip: conductor-guided skipping on a synthetic frame with 3 quad bundles (tract only)."
+  echo "onnxruntime runs the same files as written (\`sagseg.evaluate.session\`); on AVX2 without VNNI its int8 path"
+  echo "for this file's s8 activations is a slow one (its fast u8 × s8 kernel saturates: see below)."
   echo
   cat models/bench.md.tmp
 } > models/bench.md

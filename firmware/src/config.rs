@@ -268,7 +268,7 @@ pub struct SegmenterSection {
     /// Skip tiles without conductor evidence.
     pub skip_empty_tiles: bool,
     /// The segmentation model (ONNX): `models/spacer-seg-int8.onnx` (shipped, smaller) or
-    /// `models/spacer-seg-fp32.onnx` (1.2–1.5× faster in tract on an AVX2 CPU without VNNI, with the
+    /// `models/spacer-seg-fp32.onnx` (1.1–1.2× faster in tract on an AVX2 CPU without VNNI, with the
     /// patched tract under `vendor/`: `models/README.md` and the README's onboard benchmark). The
     /// `--model` flag of `sagscope-onboard` overrides it.
     pub model: String,

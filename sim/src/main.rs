@@ -151,7 +151,7 @@ struct SurveyCli {
     #[arg(long = "set")]
     sets: Vec<String>,
     /// The ONNX segmenter. Default: the fp32 export of the shipped model, which tract 0.23 (with
-    /// the vendored patches) runs 1.2–1.5× faster than the int8 file on AVX2 without VNNI
+    /// the vendored patches) runs 1.1–1.2× faster than the int8 file on AVX2 without VNNI
     /// (`models/README.md`); pass `--model models/spacer-seg-int8.onnx` for the quantized one.
     #[arg(long, default_value = "models/spacer-seg-fp32.onnx")]
     model: PathBuf,
