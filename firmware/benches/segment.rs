@@ -57,13 +57,7 @@ fn bench_variants(dir: &Path, tile: &RgbFrame, rounds: usize) {
         })
         .unwrap_or_default();
     paths.sort();
-    let cfg = SegmenterConfig {
-        tile_px: 256,
-        overlap_px: 0,
-        threads: 1,
-        skip_empty_tiles: false,
-        ..SegmenterConfig::default()
-    };
+    let cfg = SegmenterConfig::every_tile(256, 1);
     let mut segs = Vec::new();
     for p in &paths {
         let name = p
@@ -146,13 +140,7 @@ fn main() {
             continue;
         }
         for threads in [1usize, 2] {
-            let cfg = SegmenterConfig {
-                tile_px: 256,
-                overlap_px: 0,
-                threads,
-                skip_empty_tiles: false,
-                ..SegmenterConfig::default()
-            };
+            let cfg = SegmenterConfig::every_tile(256, threads);
             let t = Instant::now();
             let seg = match Segmenter::load(&path, cfg) {
                 Ok(s) => s,

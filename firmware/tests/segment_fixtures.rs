@@ -47,13 +47,7 @@ fn agreement(model_file: &str, tag: &str) -> (usize, usize, u32) {
     let mut spacer_cells = 0u32;
     for (name, w, h) in tiles() {
         assert_eq!(w, h, "fixture tiles are square");
-        let cfg = SegmenterConfig {
-            tile_px: w,
-            overlap_px: 0,
-            threads: 1,
-            skip_empty_tiles: false,
-            ..SegmenterConfig::default()
-        };
+        let cfg = SegmenterConfig::every_tile(w, 1);
         let seg = Segmenter::load(models().join(model_file), cfg).unwrap();
         let frame = load_png(&models().join(format!("fixtures/{name}.png")));
         let out = seg.segment_frame(&frame).unwrap();

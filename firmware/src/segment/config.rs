@@ -47,6 +47,19 @@ impl Default for SegmenterConfig {
 }
 
 impl SegmenterConfig {
+    /// Square tiles of `tile_px` without overlap, every tile run (no skipping), `threads`
+    /// workers, the other settings default: one tile is one network run, as the fixture tests and
+    /// the benchmarks want it.
+    pub fn every_tile(tile_px: u32, threads: usize) -> Self {
+        Self {
+            tile_px,
+            overlap_px: 0,
+            threads,
+            skip_empty_tiles: false,
+            ..Self::default()
+        }
+    }
+
     /// Checks the settings; the segmenter refuses a config that fails.
     pub fn validate(&self) -> Result<(), SegmentError> {
         let err = |m: String| Err(SegmentError::Config(m));

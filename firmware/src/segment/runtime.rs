@@ -458,13 +458,7 @@ mod tests {
     }
 
     fn load(name: &str, quantized_entry: bool) -> Segmenter {
-        let cfg = SegmenterConfig {
-            tile_px: 256,
-            overlap_px: 0,
-            threads: 1,
-            skip_empty_tiles: false,
-            ..SegmenterConfig::default()
-        };
+        let cfg = SegmenterConfig::every_tile(256, 1);
         let model = tract_onnx::onnx()
             .model_for_path(models().join(name))
             .unwrap();
