@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "training"))
@@ -61,13 +60,7 @@ def main():
     for model in ("fp32", "int8", "int8_ort_default"):
         path = args.models / f"spacer-seg-{model.split('_')[0]}.onnx"
         for threads in (1, 2):
-            if model == "int8_ort_default":
-                so = ort.SessionOptions()
-                so.intra_op_num_threads = threads
-                so.inter_op_num_threads = 1
-                s = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-            else:
-                s = session(str(path), threads)
+            s = session(str(path), threads, as_written=model != "int8_ort_default")
             res[f"{model}/tile256/{threads}"] = median_ms(lambda: s.run(None, {"image": tile}), 3 if args.quick else 15)
 
             def full():

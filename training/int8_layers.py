@@ -19,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 from onnx import TensorProto, helper
 from PIL import Image
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "training"))
-from sagseg.evaluate import ORT_DISABLED_OPTIMIZERS  # noqa: E402
+from sagseg.evaluate import session  # noqa: E402
 
 
 def main() -> None:
@@ -50,10 +49,7 @@ def main() -> None:
     for n in names:
         if n not in have:
             m.graph.output.append(helper.make_tensor_value_info(n, types[n], None))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    s = ort.InferenceSession(m.SerializeToString(), so, providers=["CPUExecutionProvider"],
-                             disabled_optimizers=[] if args.ort_default else ORT_DISABLED_OPTIMIZERS)
+    s = session(m.SerializeToString(), 1, as_written=not args.ort_default)
     img = np.asarray(Image.open(args.image).convert("RGB"))
     x = (img.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]
     ref = dict(zip([o.name for o in s.get_outputs()], s.run(None, {"image": x})))

@@ -20,7 +20,7 @@ pytest.importorskip("pycocotools")
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 sys.path.insert(0, str(ROOT / "training"))
-from sagseg.evaluate import ORT_DISABLED_OPTIMIZERS, session  # noqa: E402
+from sagseg.evaluate import session  # noqa: E402
 
 
 def manifest():
@@ -96,10 +96,7 @@ def test_int8_convs_are_exact_in_onnxruntime():
         for name in (n.input[0], n.output[0]):
             dtype = elem.get(name) or onnx.helper.np_dtype_to_tensor_dtype(init[n.input[2]].dtype)
             m.graph.output.append(helper.make_tensor_value_info(name, dtype, None))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    s = ort.InferenceSession(m.SerializeToString(), so, providers=["CPUExecutionProvider"],
-                             disabled_optimizers=ORT_DISABLED_OPTIMIZERS)
+    s = session(m.SerializeToString(), 1)
     x = tile(manifest()["tiles"][0]["name"]).astype(np.float32).transpose(2, 0, 1)[None] / 255.0
     names = [o.name for o in s.get_outputs()]
     out = dict(zip(names, s.run(None, {"image": x})))

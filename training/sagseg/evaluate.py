@@ -34,12 +34,14 @@ STRIDE = 2
 ORT_DISABLED_OPTIMIZERS = ["WeightBiasQuantization"]
 
 
-def session(path: str, threads: int = 2) -> ort.InferenceSession:
+def session(model: str | bytes, threads: int = 2, as_written: bool = True) -> ort.InferenceSession:
+    """CPU session of a model file (or serialized model); `as_written=False` keeps onnxruntime's
+    default transformers (for comparison only)."""
     so = ort.SessionOptions()
     so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
-    return ort.InferenceSession(path, so, providers=["CPUExecutionProvider"],
-                                disabled_optimizers=ORT_DISABLED_OPTIMIZERS)
+    return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"],
+                                disabled_optimizers=ORT_DISABLED_OPTIMIZERS if as_written else [])
 
 
 def run_logits(sess: ort.InferenceSession, images: np.ndarray, batch: int = 8) -> np.ndarray:
