@@ -94,8 +94,8 @@ impl Segmenter {
     ) -> Result<Self, SegmentError> {
         let tile = config.tile_px;
         let (model, input) = match quantized_entry.then(|| exact_input_quantizer(&model)) {
-            Some(Some((outlet, form))) => {
-                let cut = cut_input_at(model, outlet, form).map_err(|e| SegmentError::Plan {
+            Some(Some((outlet, form @ InputForm::Quantized { signed, .. }))) => {
+                let cut = cut_input_at(model, outlet, signed).map_err(|e| SegmentError::Plan {
                     width_px: tile,
                     height_px: tile,
                     reason: format!("{e:#}"),
@@ -387,12 +387,12 @@ fn exact_input_quantizer(model: &InferenceModel) -> Option<(OutletId, InputForm)
 fn cut_input_at(
     mut model: InferenceModel,
     outlet: OutletId,
-    form: InputForm,
+    signed: bool,
 ) -> TractResult<InferenceModel> {
-    let dt = match form {
-        InputForm::Quantized { signed: true, .. } => i8::datum_type(),
-        InputForm::Quantized { signed: false, .. } => u8::datum_type(),
-        InputForm::Float => f32::datum_type(),
+    let dt = if signed {
+        i8::datum_type()
+    } else {
+        u8::datum_type()
     };
     model.set_input_outlets(&[outlet])?;
     model.set_outlet_fact(outlet, InferenceFact::dt(dt))?;
