@@ -10,6 +10,10 @@ plus fp32, and the same for a wider net (random weights: speed only), into --out
 
 Also writes `agreement.json`: per variant, onnxruntime argmax agreement with its own fp32 on
 calibration-disjoint training tiles, and onnxruntime's 1-thread time per 256² tile.
+
+`shipped` is the form `train.py` ships (`sagseg.quantize.quantize`: s8 asymmetric activations, s8
+symmetric weights per tensor, depthwise convs and head in float); the others are the forms of the
+session-10 search (u8 activations saturate in onnxruntime's AVX2 kernel: `sagseg/quantize.py`).
 """
 
 from __future__ import annotations
@@ -21,7 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import onnx
 import torch
 from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
@@ -31,22 +34,12 @@ sys.path.insert(0, str(HERE))
 from sagseg.data import load_npz  # noqa: E402
 from sagseg.evaluate import run_logits, session  # noqa: E402
 from sagseg.model import SagSeg, export_onnx  # noqa: E402
-from sagseg.quantize import TileReader  # noqa: E402
-
-
-def depthwise_nodes(path: Path) -> list[str]:
-    m = onnx.load(str(path))
-    out = []
-    for n in m.graph.node:
-        if n.op_type == "Conv":
-            g = [a.i for a in n.attribute if a.name == "group"]
-            if g and g[0] > 1:
-                out.append(n.name)
-    return out
+from sagseg.quantize import TileReader, depthwise_convs, head_conv, quantize  # noqa: E402
 
 
 def variants(fp32: Path):
-    dw = depthwise_nodes(fp32)
+    dw = depthwise_convs(str(fp32))
+    yield "shipped", None
     base = dict(per_channel=False, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                 exclude=[], act_sym=False)
     yield "u8s8_pt", base
@@ -60,7 +53,10 @@ def variants(fp32: Path):
     yield "u8u8_pt_nodw", {**base, "weight_type": QuantType.QUInt8, "exclude": dw}
 
 
-def quantize_variant(fp32: Path, out: Path, calib, s: dict) -> None:
+def quantize_variant(fp32: Path, out: Path, calib, s: dict | None) -> None:
+    if s is None:
+        quantize(str(fp32), str(out), calib, exclude=head_conv(str(fp32)) + depthwise_convs(str(fp32)))
+        return
     quantize_static(
         str(fp32), str(out), TileReader(calib),
         quant_format=QuantFormat.QOperator,
@@ -90,6 +86,8 @@ def main():
     ap.add_argument("--weights", type=Path, help="state dict of a trained SagSeg (default: random)")
     ap.add_argument("--data", type=Path, default=HERE / "data" / "train.npz", help="tiles for calibration")
     ap.add_argument("--out", type=Path, default=HERE / "data" / "variants")
+    ap.add_argument("--channels", type=lambda v: [int(c) for c in v.split(",")], default=[32, 64, 96],
+                    help="widths of the --weights net at 1/4, 1/8 and 1/16 resolution (as train.py)")
     ap.add_argument("--wide", action="store_true", help="also a wider net (64/96/128 ch, random weights)")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -100,7 +98,7 @@ def main():
     pick = rng.choice(len(imgs), min(96, len(imgs)), replace=False)
     calib = [imgs[i].transpose(2, 0, 1).astype(np.float32) / 255.0 for i in pick[:32]]
     evalset = imgs[pick[32:]]
-    nets = [("base", SagSeg())]
+    nets = [("base", SagSeg(*args.channels))]
     if args.weights:
         nets[0][1].load_state_dict(torch.load(args.weights))
     if args.wide:
@@ -120,7 +118,7 @@ def main():
         ref = run_logits(session(str(fp32), 1), evalset).argmax(1)
         report[f"{tag}-fp32"] = dict(ort_ms=ort_ms(fp32, evalset[0]))
         for name, s in variants(fp32):
-            if tag == "wide" and name not in ("u8s8_pt", "s8s8_pt_nodw", "u8s8_pt_nodw"):
+            if tag == "wide" and name not in ("shipped", "u8s8_pt", "s8s8_pt_nodw", "u8s8_pt_nodw"):
                 continue
             q = args.out / f"{tag}-{name}.onnx"
             quantize_variant(fp32, q, calib, s)
