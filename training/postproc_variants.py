@@ -55,11 +55,54 @@ def variant_components(gap):
     return components
 
 
+def variant_components_scaled(share, max_gap):
+    """Size-aware fragment merging (session 17): components a and b are one when their cells come
+    within max(g_a, g_b) cells (chessboard), g = min(max_gap, round(share × extent in cells)), so the
+    fragments of a large near spacer join while small far spacers stay apart."""
+    base = ev.components
+
+    def components(mask):
+        comps = base(mask)
+        if len(comps) < 2:
+            return comps
+        gaps = []
+        for rr, cc in comps:
+            ext = 1 + max(rr.max() - rr.min(), cc.max() - cc.min())
+            gaps.append(min(max_gap, int(round(share * ext))))
+        parent = list(range(len(comps)))
+
+        def find(a):
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for a, (ra, ca) in enumerate(comps):
+            if gaps[a] == 0:
+                continue
+            one = np.ones(mask.shape, bool)
+            one[ra, ca] = False
+            dist = ndimage.distance_transform_cdt(one, metric="chessboard")
+            for b, (rb, cb) in enumerate(comps):
+                if b != a and dist[rb, cb].min() - 1 <= max(gaps[a], gaps[b]):
+                    parent[find(a)] = find(b)
+        groups = {}
+        for k, (rr, cc) in enumerate(comps):
+            groups.setdefault(find(k), []).append((rr, cc))
+        return [(np.concatenate([g[0] for g in v]), np.concatenate([g[1] for g in v])) for v in groups.values()]
+
+    return components
+
+
 def main():
     model, test = sys.argv[1], load_npz(Path(sys.argv[2]))
     decode, components = ev.decode, ev.components
-    for lo, gap in [(None, 0), (64, 0), (32, 0), (None, 1), (64, 1), (None, 2)]:
-        ev.decode, ev.components = variant_decode(lo), variant_components(gap)
+    runs = [(None, 0), (64, 0), (32, 0), (None, 1), (64, 1), (None, 2)]
+    if len(sys.argv) > 3:  # "share:max_gap,...": the size-aware merge only
+        runs = [(None, tuple(float(v) for v in a.split(":"))) for a in sys.argv[3].split(",")]
+    for lo, gap in runs:
+        comps = variant_components_scaled(*gap) if isinstance(gap, tuple) else variant_components(gap)
+        ev.decode, ev.components = variant_decode(lo), comps
         try:
             with contextlib.redirect_stdout(io.StringIO()):
                 m, _ = ev.evaluate(model, test)
