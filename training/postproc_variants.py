@@ -1,8 +1,9 @@
 """Post-processing variants on a fixed model, scored as `sagseg.evaluate` scores the shipped decoding:
 hysteresis growth of the spacer mask (cells with P(spacer) >= lo, 8-connected to an argmax-spacer
-component, join it) and fragment merging (components whose cells come within `gap` cells are one).
+component, join it), uniform fragment merging (components whose cells come within `gap` cells are
+one; session 8) and the size-aware merge (`evaluate.merge_groups`, shipped since session 17 where the symmetry refinement confirms the merged centre).
 
-    training/.venv/bin/python training/postproc_variants.py models/spacer-seg-fp32.onnx training/data/test.npz
+    training/.venv/bin/python training/postproc_variants.py models/spacer-seg-fp32.onnx training/data/test.npz [share:max_gap,...]
 
 Needs scipy (in the training venv through scikit-image). Results: models/notes.md.
 """
@@ -55,60 +56,26 @@ def variant_components(gap):
     return components
 
 
-def variant_components_scaled(share, max_gap):
-    """Size-aware fragment merging (session 17): components a and b are one when their cells come
-    within max(g_a, g_b) cells (chessboard), g = min(max_gap, round(share × extent in cells)), so the
-    fragments of a large near spacer join while small far spacers stay apart."""
-    base = ev.components
-
-    def components(mask):
-        comps = base(mask)
-        if len(comps) < 2:
-            return comps
-        gaps = []
-        for rr, cc in comps:
-            ext = 1 + max(rr.max() - rr.min(), cc.max() - cc.min())
-            gaps.append(min(max_gap, int(round(share * ext))))
-        parent = list(range(len(comps)))
-
-        def find(a):
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            return a
-
-        for a, (ra, ca) in enumerate(comps):
-            if gaps[a] == 0:
-                continue
-            one = np.ones(mask.shape, bool)
-            one[ra, ca] = False
-            dist = ndimage.distance_transform_cdt(one, metric="chessboard")
-            for b, (rb, cb) in enumerate(comps):
-                if b != a and dist[rb, cb].min() - 1 <= max(gaps[a], gaps[b]):
-                    parent[find(a)] = find(b)
-        groups = {}
-        for k, (rr, cc) in enumerate(comps):
-            groups.setdefault(find(k), []).append((rr, cc))
-        return [(np.concatenate([g[0] for g in v]), np.concatenate([g[1] for g in v])) for v in groups.values()]
-
-    return components
-
-
 def main():
     model, test = sys.argv[1], load_npz(Path(sys.argv[2]))
     decode, components = ev.decode, ev.components
-    runs = [(None, 0), (64, 0), (32, 0), (None, 1), (64, 1), (None, 2)]
+    # (grow threshold, uniform merge gap, size-aware merge (share, max gap)); the size-aware merge is
+    # the shipped decoding since session 17 (`evaluate.merge_groups`), off in the older variants.
+    runs = [(None, 0, (0, 0)), (64, 0, (0, 0)), (32, 0, (0, 0)), (None, 1, (0, 0)), (64, 1, (0, 0)),
+            (None, 2, (0, 0)), (None, 0, (ev.MERGE_SHARE, ev.MERGE_MAX_GAP))]
     if len(sys.argv) > 3:  # "share:max_gap,...": the size-aware merge only
-        runs = [(None, tuple(float(v) for v in a.split(":"))) for a in sys.argv[3].split(",")]
-    for lo, gap in runs:
-        comps = variant_components_scaled(*gap) if isinstance(gap, tuple) else variant_components(gap)
-        ev.decode, ev.components = variant_decode(lo), comps
+        runs = [(None, 0, tuple(float(v) for v in a.split(":"))) for a in sys.argv[3].split(",")]
+    shipped = ev.MERGE_SHARE, ev.MERGE_MAX_GAP
+    for lo, gap, (share, max_gap) in runs:
+        ev.decode, ev.components = variant_decode(lo), variant_components(gap)
+        ev.MERGE_SHARE, ev.MERGE_MAX_GAP = share, int(max_gap)
         try:
             with contextlib.redirect_stdout(io.StringIO()):
                 m, _ = ev.evaluate(model, test)
         finally:
             ev.decode, ev.components = decode, components
-        print(f"grow >= {lo} merge gap {gap}: AP {m['AP']:.1f} AP50 {m['AP50']:.1f} recall {100 * m['recall']:.1f} % "
+            ev.MERGE_SHARE, ev.MERGE_MAX_GAP = shipped
+        print(f"grow >= {lo} merge gap {gap} size-aware {share}:{int(max_gap)}: AP {m['AP']:.1f} AP50 {m['AP50']:.1f} recall {100 * m['recall']:.1f} % "
               f"centroid median {m['centroid_err_median_px']:.2f} px p95 {m['centroid_err_p95_px']:.2f} "
               f"false/tile {m['false_per_tile_filtered']:.3f}", flush=True)
 

@@ -19,6 +19,7 @@
 //! filter_radius_px = 48.0
 //! min_conductor_px = 32
 //! symmetry_refine = true       # centres from the image's point symmetry (false: mask centroids)
+//! merge_share = 0.1            # fragments within 0.1 × their extent (cells, ≤ 4) are one spacer (0: off)
 //! [segmenter]
 //! tile_px = 512
 //! threads = 1                  # tiles spread over this many workers
@@ -29,7 +30,7 @@
 
 use crate::keyframe::KeyframeConfig;
 use crate::segment::SegmenterConfig;
-use crate::spacers::{CentroidWeighting, ExtractConfig, SplitConfig, SymmetryConfig};
+use crate::spacers::{CentroidWeighting, ExtractConfig, MergeConfig, SplitConfig, SymmetryConfig};
 use crate::telemetry::{BufferConfig, PoseConfig};
 use crate::uplink::{SpoolConfig, UplinkConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -237,6 +238,8 @@ pub struct SpacersSection {
     pub split_touching: bool,
     /// Move each centroid to the image's centre of point symmetry (`spacers::symmetry`).
     pub symmetry_refine: bool,
+    /// Fragments within this share of their extent are one spacer (`spacers::MergeConfig`; 0: off).
+    pub merge_share: f64,
 }
 
 impl Default for SpacersSection {
@@ -251,6 +254,7 @@ impl Default for SpacersSection {
             keep_unsupported: e.keep_unsupported,
             split_touching: e.split.enabled,
             symmetry_refine: e.symmetry.enabled,
+            merge_share: e.merge.share,
         }
     }
 }
@@ -375,6 +379,9 @@ impl OnboardConfig {
         if !(s.filter_radius_px.is_finite() && s.filter_radius_px >= 0.0) {
             return Err(invalid("spacers.filter_radius_px", "must be ≥ 0"));
         }
+        if !(s.merge_share.is_finite() && (0.0..=1.0).contains(&s.merge_share)) {
+            return Err(invalid("spacers.merge_share", "must be in [0, 1]"));
+        }
         if !(0.0..0.5).contains(&s.border_fraction) {
             return Err(invalid("spacers.border_fraction", "must be in [0, 0.5)"));
         }
@@ -493,6 +500,10 @@ impl OnboardConfig {
             symmetry: SymmetryConfig {
                 enabled: s.symmetry_refine,
                 ..SymmetryConfig::default()
+            },
+            merge: MergeConfig {
+                share: s.merge_share,
+                ..MergeConfig::default()
             },
             ..ExtractConfig::default()
         }

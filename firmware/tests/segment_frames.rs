@@ -130,14 +130,15 @@ fn detections_match_ground_truth() {
     // measurement (recall: one spacer of slack, 10 of 13: the graph's float parts, the depthwise convs
     // and adds, may round differently in another CPU's kernels), so a regression of the model or of
     // the runtime (tiling, normalisation, decoding, extraction; a broken runtime gives recall near 0)
-    // fails, and so does a refinement that stops paying.
+    // fails, and so does a refinement that stops paying. Session 17's fragment merge
+    // (`spacers::MergeConfig`) keeps 79 detections instead of 90, recall and errors unchanged.
     assert!(recall >= 10.0 / 13.0 - 1e-9, "recall {recall}");
     assert!(median <= 0.6, "median centroid error {median} px");
     assert!(
         median < mask_median - 0.2,
         "refined {median} px vs mask {mask_median} px"
     );
-    assert!(dets.len() <= 110, "{} detections kept", dets.len());
+    assert!(dets.len() <= 95, "{} detections kept", dets.len());
 }
 
 #[test]

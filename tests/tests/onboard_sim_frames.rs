@@ -214,8 +214,12 @@ fn onboard_detection_on_rendered_sim_frames() {
 // 13.0 false detections per window, mean centroid error 0.18 / 0.20 px (max 0.34 px); the same with
 // session 16's int8 file (s8 activations: 7 of 12, 12.67 per window, 0.18 px). The false
 // detections are on tower lattice members and road markings; the ground's association gates remove
-// them. The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are not met. Asserted with one
-// spacer of slack (the int8 model's 7 of 12), the false detections and the error with some room.
-const RECALL_MIN: f64 = 0.5;
-const FP_PER_WINDOW_MAX: f64 = 14.5;
+// them. Session 17's fragment merge (`spacers::MergeConfig`, kept where the symmetry refinement
+// confirms the merged centre): int8 75 % (9 of 12), fp32 75 % (9), 11.1 / 9.7 false detections per
+// window, mean error 0.21 / 0.22 px (max 0.35 px); merged without that check it lost two of fp32's
+// spacers (7 of 12: a spacer joined with false spacer cells along its conductors, the merged centre
+// 14–31 px off). The targets (recall ≥ 98 %, centroid error ≤ 0.5 px) are not met. Asserted
+// with one spacer of slack (8 of 12), the false detections and the error with some room.
+const RECALL_MIN: f64 = 8.0 / 12.0 - 1e-9;
+const FP_PER_WINDOW_MAX: f64 = 12.5;
 const MEAN_ERR_MAX_PX: f64 = 1.0;

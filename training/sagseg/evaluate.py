@@ -2,7 +2,7 @@
 
 Post-processing mirrors the onboard pipeline (firmware, `ExtractConfig::default()`): argmax
 classes and P(spacer) at stride 2 → 8-connected components of the spacer class (≥ 2 cells =
-8 px) → centroid weighted by P(spacer) over the component → false-detection filter "at least
+8 px; the fragments of one spacer merged where the image's symmetry confirms it, `merge_groups`) → centroid weighted by P(spacer) over the component → false-detection filter "at least
 `filter_min_cells` conductor cells (8 = 32 px) within `filter_radius_px` (48 px) plus half the
 mask's larger bounding-box side of the centroid" → each kept detection's centre moved to the
 image's centre of point symmetry (`refine_centroid`, as `firmware/src/spacers/symmetry.rs`) →
@@ -85,6 +85,50 @@ def components(mask: np.ndarray):
                         q.append((nr, nc))
         comps.append((np.array(rr), np.array(cc)))
     return comps
+
+
+# Fragment merge, as `firmware/src/spacers/components.rs` (`MergeConfig::default()`).
+MERGE_SHARE = 0.1
+MERGE_MAX_GAP = 4
+
+
+def merge_groups(comps, shape, share: float = MERGE_SHARE, max_gap: int = MERGE_MAX_GAP):
+    """Groups of component indices (lists, ascending) that may be one spacer: components a and b
+    join when their cells come within max(g_a, g_b) background cells of each other (chessboard),
+    g = min(max_gap, round(share × extent in cells)) rounded half away from zero, transitively — the
+    fragments of a large near spacer join, small far spacers (g = 0) stay apart. `detections` keeps a
+    merged group only where the image's point symmetry confirms its centre (the firmware's
+    `merge_fragments` and `extract`; session 17, `models/notes.md`)."""
+    n = len(comps)
+    if n < 2 or share <= 0 or max_gap <= 0:
+        return [[k] for k in range(n)]
+    boxes = [(cc.min(), cc.max(), rr.min(), rr.max()) for rr, cc in comps]
+    gaps = [min(max_gap, int(np.floor(share * (1 + max(x1 - x0, y1 - y0)) + 0.5))) for x0, x1, y0, y1 in boxes]
+    parent = list(range(n))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a in range(n):
+        for b in range(a + 1, n):
+            reach = max(gaps[a], gaps[b]) + 1
+            if reach == 1 or find(a) == find(b):
+                continue
+            (ax0, ax1, ay0, ay1), (bx0, bx1, by0, by1) = boxes[a], boxes[b]
+            if max(bx0 - ax1, ax0 - bx1, by0 - ay1, ay0 - by1) > reach:
+                continue
+            (ra, ca), (rb, cb) = comps[a], comps[b]
+            d = np.maximum(np.abs(ra[:, None] - rb[None, :]), np.abs(ca[:, None] - cb[None, :]))
+            if d.min() <= reach:
+                pa, pb = find(a), find(b)
+                parent[max(pa, pb)] = min(pa, pb)
+    groups: dict = {}
+    for k in range(n):
+        groups.setdefault(find(k), []).append(k)
+    return list(groups.values())
 
 
 # Symmetry refinement, as `firmware/src/spacers/symmetry.rs` (`SymmetryConfig::default()`).
@@ -194,13 +238,11 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
     detection's centre is refined by the image's point symmetry (`refine_centroid`); `mask_x`,
     `mask_y` keep the mask centroid."""
     out = []
-    h, w = classes.shape
     cond_r, cond_c = np.nonzero(classes == 1)
     cond_x = cond_c * STRIDE + (STRIDE - 1) / 2
     cond_y = cond_r * STRIDE + (STRIDE - 1) / 2
-    for rr, cc in components(classes == 2):
-        if len(rr) < min_cells:
-            continue
+
+    def detect(rr, cc):
         wgt = prob[rr, cc].astype(np.float64)
         wgt = np.maximum(wgt, 1.0)
         x = float((wgt * (cc * STRIDE + (STRIDE - 1) / 2)).sum() / wgt.sum())
@@ -211,9 +253,25 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
         kept = n_cond >= filter_min_cells
         refined = refine_centroid(image, x, y, extent) if image is not None and kept else None
         rx, ry = refined if refined is not None else (x, y)
-        out.append(dict(x=rx, y=ry, mask_x=x, mask_y=y, refined=refined is not None,
-                        score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc, extent=extent,
-                        n_cond=n_cond, kept=kept))
+        return dict(x=rx, y=ry, mask_x=x, mask_y=y, refined=refined is not None,
+                    score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc, extent=extent,
+                    n_cond=n_cond, kept=kept)
+
+    comps = components(classes == 2)
+    for group in merge_groups(comps, classes.shape, MERGE_SHARE, MERGE_MAX_GAP):
+        if len(group) > 1:
+            # A merge stands only where the image's point symmetry confirms the merged centre.
+            rr = np.concatenate([comps[k][0] for k in group])
+            cc = np.concatenate([comps[k][1] for k in group])
+            if len(rr) >= min_cells:
+                d = detect(rr, cc)
+                if d["refined"] and d["kept"]:
+                    out.append(d)
+                    continue
+        for k in group:
+            rr, cc = comps[k]
+            if len(rr) >= min_cells:
+                out.append(detect(rr, cc))
     return out
 
 

@@ -73,8 +73,11 @@ which would quantize the float depthwise convs and head): its int8 output is the
 CPU, and tract's is identical to it on every fixture cell (`firmware/tests/segment_fixtures.rs`).
 
 ## Metrics (held-out synthetic test set, pycocotools)
-Post-processing as onboard: 8-connected components of the spacer class at stride 2, centroid
-weighted by P(spacer), filter {filt},
+Post-processing as onboard: 8-connected components of the spacer class at stride 2, the fragments
+of one spacer merged (components within min(4, round(0.1 × extent)) background cells of each other,
+kept merged where the symmetry refinement below confirms the merged centre: `evaluate.merge_groups`,
+the firmware's `spacers::MergeConfig`, since session 17: fp32 AP50 +2.4, recall +0.7 points, false
+detections −18 %), centroid weighted by P(spacer), filter {filt},
 then each kept detection's centre moved to the image's centre of point symmetry (`evaluate.refine_centroid`, the
 firmware's `spacers::symmetry`: the spacer and its sub-conductors are point-symmetric about the
 spacer's centre, the mask is not; the rows "mask centroid" are without this step). Matching radius 8 px. Recall and centroid error count the

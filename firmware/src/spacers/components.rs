@@ -9,6 +9,16 @@
 //! two instances) is an instance centre, and a marker-controlled watershed from those centres
 //! gives every cell of the component to one instance. A bar, ring or cross has a flat ridge, a
 //! bumpy outline only shallow saddles: they are never split.
+//!
+//! The opposite case, one spacer in several components, is the near spacer's: its mask breaks up
+//! along the thin arms and every fragment's centroid lies far from the spacer's centre. Components
+//! that come within a gap that grows with their size ([`MergeConfig`]) may be one instance
+//! ([`merge_fragments`]); small far spacers, whose gap is zero or one cell, stay apart. The
+//! extraction keeps a merge only where the image's point symmetry confirms the merged centre
+//! (`super::SpacerExtractor`): a spacer can also touch false spacer cells along its conductors,
+//! whose union's centroid lies far off. Session 17 (`models/notes.md`): held-out tiles AP50
+//! 67.1 → 69.5, recall 88.2 → 88.9 %, false detections −18 %; survey-like 4K windows int8 recall
+//! 7 → 9 of 12.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -43,6 +53,109 @@ impl Default for SplitConfig {
             min_component_cells: 12,
         }
     }
+}
+
+/// Gates of the fragment merge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MergeConfig {
+    /// A component's gap, cells, is `share` × its extent (the larger bounding-box side, cells),
+    /// rounded; 0 switches the merge off.
+    pub share: f64,
+    /// … at most this many cells.
+    pub max_gap_cells: u32,
+}
+
+impl Default for MergeConfig {
+    fn default() -> Self {
+        Self {
+            share: 0.1,
+            max_gap_cells: 4,
+        }
+    }
+}
+
+/// Groups of components (indices into `comps`, each group ascending, groups in the order of their
+/// first member) that are one instance: components `a` and `b` join when some cell of one lies
+/// within `max(g_a, g_b) + 1` cells (chessboard distance) of a cell of the other, i.e. with at most
+/// `max(g_a, g_b)` background cells between them, `g` the component's gap ([`MergeConfig`]).
+/// Joins are transitive. The same rule as `training/sagseg/evaluate.py` `merge_fragments`.
+pub fn merge_fragments(comps: &[&[u32]], width: usize, config: &MergeConfig) -> Vec<Vec<usize>> {
+    let n = comps.len();
+    if n < 2
+        || config.share.is_nan()
+        || config.share <= 0.0
+        || config.max_gap_cells == 0
+        || width == 0
+    {
+        return (0..n).map(|k| vec![k]).collect();
+    }
+    // Bounding boxes (x0, x1, y0, y1) and gaps.
+    let boxes: Vec<(usize, usize, usize, usize)> = comps
+        .iter()
+        .map(|c| {
+            c.iter()
+                .fold((usize::MAX, 0, usize::MAX, 0), |(x0, x1, y0, y1), &i| {
+                    let (x, y) = (i as usize % width, i as usize / width);
+                    (x0.min(x), x1.max(x), y0.min(y), y1.max(y))
+                })
+        })
+        .collect();
+    let gaps: Vec<usize> = boxes
+        .iter()
+        .map(|&(x0, x1, y0, y1)| {
+            let extent = 1 + (x1.saturating_sub(x0)).max(y1.saturating_sub(y0));
+            ((config.share * extent as f64).round() as usize).min(config.max_gap_cells as usize)
+        })
+        .collect();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(parent: &mut [usize], mut a: usize) -> usize {
+        while parent[a] != a {
+            parent[a] = parent[parent[a]];
+            a = parent[a];
+        }
+        a
+    }
+    for a in 0..n {
+        for b in a + 1..n {
+            let reach = gaps[a].max(gaps[b]) + 1;
+            if gaps[a].max(gaps[b]) == 0 {
+                continue;
+            }
+            let (ax0, ax1, ay0, ay1) = boxes[a];
+            let (bx0, bx1, by0, by1) = boxes[b];
+            let dx = bx0.saturating_sub(ax1).max(ax0.saturating_sub(bx1));
+            let dy = by0.saturating_sub(ay1).max(ay0.saturating_sub(by1));
+            if dx.max(dy) > reach || find(&mut parent, a) == find(&mut parent, b) {
+                continue;
+            }
+            let near = comps[a].iter().any(|&i| {
+                let (xi, yi) = (i as usize % width, i as usize / width);
+                // Only the cells of `a` within reach of `b`'s box can be within reach of `b`.
+                if xi + reach < bx0 || xi > bx1 + reach || yi + reach < by0 || yi > by1 + reach {
+                    return false;
+                }
+                comps[b].iter().any(|&j| {
+                    let (xj, yj) = (j as usize % width, j as usize / width);
+                    xi.abs_diff(xj).max(yi.abs_diff(yj)) <= reach
+                })
+            });
+            if near {
+                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                parent[ra.max(rb)] = ra.min(rb);
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut slot = vec![usize::MAX; n];
+    for k in 0..n {
+        let r = find(&mut parent, k);
+        if slot[r] == usize::MAX {
+            slot[r] = groups.len();
+            groups.push(Vec::new());
+        }
+        groups[slot[r]].push(k);
+    }
+    groups
 }
 
 /// Reusable scratch space for labelling one segmentation grid after another without
@@ -476,6 +589,56 @@ mod tests {
         let (comps, overflow) = l.components(w, h, |i| g[i], 2);
         assert_eq!(comps.len(), 2);
         assert_eq!(overflow, 2);
+    }
+
+    fn merged(rows: &[&str], config: &MergeConfig) -> Vec<Vec<usize>> {
+        let (w, h, g) = grid(rows);
+        let mut l = Labeller::new();
+        let (comps, _) = l.components(w, h, |i| g[i], 64);
+        merge_fragments(&comps, w, config)
+    }
+
+    #[test]
+    fn fragments_of_a_large_mask_merge_and_small_masks_stay_apart() {
+        let cfg = MergeConfig::default();
+        // Two 20-cell arms (extent 20 → gap 2) with one background row between them join; two
+        // 2-cell specks (gap 0) three cells apart, and five cells from the arms, stay apart.
+        let rows = [
+            "####################........##",
+            "........................##....",
+            "####################..........",
+        ];
+        let g = merged(&rows, &cfg);
+        // Components in raster order: top arm 0, right speck 1, middle speck 2, bottom arm 3.
+        assert_eq!(g, vec![vec![0, 3], vec![1], vec![2]], "{g:?}");
+        // 3 background rows between the arms: beyond a 20-cell arm's gap of 2.
+        let rows = [
+            "####################",
+            "....................",
+            "....................",
+            "....................",
+            "####################",
+        ];
+        assert_eq!(merged(&rows, &cfg), vec![vec![0], vec![1]]);
+        // The gap grows with the extent (40 cells → 4) and is capped (share 1 → still 4).
+        let long = "#".repeat(40);
+        let blank = ".".repeat(40);
+        let rows = [&long[..], &blank, &blank, &blank, &blank, &long];
+        assert_eq!(merged(&rows, &cfg), vec![vec![0, 1]]);
+        let wide = MergeConfig {
+            share: 1.0,
+            max_gap_cells: 4,
+        };
+        let rows = [&long[..], &blank, &blank, &blank, &blank, &blank, &long];
+        assert_eq!(merged(&rows, &wide), vec![vec![0], vec![1]]);
+        // Off: every component alone; joins are transitive.
+        let off = MergeConfig { share: 0.0, ..cfg };
+        let rows = ["##########.##########.##########"];
+        assert_eq!(merged(&rows, &off), vec![vec![0], vec![1], vec![2]]);
+        assert_eq!(merged(&rows, &cfg), vec![vec![0, 1, 2]]);
+        // The gap rounds half away from zero: extent 5 × 0.1 = 0.5 → 1 cell bridged; 4 → 0.
+        assert_eq!(merged(&["#####.#####"], &cfg), vec![vec![0, 1]]);
+        assert_eq!(merged(&["####..####"], &cfg), vec![vec![0], vec![1]]);
     }
 
     #[test]

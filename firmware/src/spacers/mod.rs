@@ -1,5 +1,5 @@
 //! Spacer instances from a [`SegmentationOutput`]: connected components of the spacer class,
-//! the split of touching instances, sub-pixel centroids, mask area, score, the paper's
+//! the merge of one spacer's fragments, the split of touching instances, sub-pixel centroids, mask area, score, the paper's
 //! false-detection filter and the 10 % border flag.
 //!
 //! Centroid: the paper takes the centre of gravity of the mask polygon (triangulated). For a
@@ -28,7 +28,7 @@ pub mod symmetry;
 
 use crate::frame::RgbFrame;
 use crate::segment::{CLASS_SPACER, SegmentationOutput};
-pub use components::{Instance, Labeller, SplitConfig};
+pub use components::{Instance, Labeller, MergeConfig, SplitConfig};
 use nalgebra::Vector2;
 use serde::Deserialize;
 pub use symmetry::SymmetryConfig;
@@ -65,6 +65,8 @@ pub struct ExtractConfig {
     pub max_components: usize,
     /// Touching-instance split.
     pub split: SplitConfig,
+    /// Merge of the fragments of one spacer (before the split; a merged group is not split).
+    pub merge: MergeConfig,
     /// Centroid refinement by the image's point symmetry (with the frame only).
     pub symmetry: SymmetryConfig,
 }
@@ -80,6 +82,7 @@ impl Default for ExtractConfig {
             border_fraction: 0.1,
             max_components: 4096,
             split: SplitConfig::default(),
+            merge: MergeConfig::default(),
             symmetry: SymmetryConfig::default(),
         }
     }
@@ -118,6 +121,8 @@ pub struct ExtractStats {
     pub components_ignored: u32,
     /// Extra instances produced by splitting touching components.
     pub split_extra: u32,
+    /// Components merged into another one's instance (fragments of one spacer).
+    pub merged: u32,
     /// Instances dropped for being smaller than `min_area_px`.
     pub too_small: u32,
     /// Instances that failed the conductor-support filter.
@@ -238,58 +243,113 @@ impl SpacerExtractor {
                 .components(w, h, |i| classes[i] == CLASS_SPACER, config.max_components);
         stats.components = comps.len() as u32;
         stats.components_ignored = overflow as u32;
-        let cell_area = u64::from(seg.stride) * u64::from(seg.stride);
-        for comp in comps {
-            let instances = components::split_component(comp, w, &config.split);
-            stats.split_extra += instances.len().saturating_sub(1) as u32;
-            for inst in instances {
-                let cells_area: f64 = inst.shares.iter().map(|&s| f64::from(s)).sum();
-                let area_px = (cells_area * cell_area as f64)
-                    .round()
-                    .min(f64::from(u32::MAX)) as u32;
-                if area_px < config.min_area_px {
-                    stats.too_small += 1;
+        let groups = components::merge_fragments(&comps, w, &config.merge);
+        for group in groups {
+            if let [_, _, ..] = group[..] {
+                // A merge stands only where the image's point symmetry confirms the merged
+                // instance's centre (the fragments' union is one spacer); otherwise (a spacer
+                // joined with false spacer cells along its conductors, or no image) the
+                // fragments go on alone.
+                let cells: Vec<u32> = group
+                    .iter()
+                    .flat_map(|&k| comps[k].iter().copied())
+                    .collect();
+                let merged = Instance {
+                    shares: vec![1.0; cells.len()],
+                    cells,
+                    split: false,
+                };
+                if let Outcome::Kept(d) = detect_instance(seg, frame, &merged, &config)
+                    && d.refined
+                    && d.has_conductor_support
+                {
+                    stats.merged += (group.len() - 1) as u32;
+                    record(Outcome::Kept(d), &mut stats, &mut out);
                     continue;
                 }
-                let (mask_centroid_px, score) = centroid(seg, &inst, config.weighting);
-                let extent = extent_px(seg, &inst);
-                let radius_px = config.filter_radius_px + 0.5 * extent;
-                let support_px =
-                    support::conductor_pixels_within(seg, &mask_centroid_px, radius_px);
-                let supported = support_px >= config.min_conductor_px;
-                if !supported {
-                    stats.unsupported += 1;
-                    if !config.keep_unsupported {
-                        continue;
-                    }
+            }
+            for &k in &group {
+                let instances = components::split_component(comps[k], w, &config.split);
+                stats.split_extra += instances.len().saturating_sub(1) as u32;
+                for inst in instances {
+                    record(
+                        detect_instance(seg, frame, &inst, &config),
+                        &mut stats,
+                        &mut out,
+                    );
                 }
-                let symmetric = frame
-                    .and_then(|f| symmetry::refine(f, &mask_centroid_px, extent, &config.symmetry));
-                stats.refined += u32::from(symmetric.is_some());
-                let centroid_px = symmetric.unwrap_or(mask_centroid_px);
-                let in_border = support::in_border(
-                    &centroid_px,
-                    seg.width_px,
-                    seg.height_px,
-                    config.border_fraction,
-                );
-                stats.border += u32::from(in_border);
-                out.push(SpacerDetection {
-                    centroid_px,
-                    mask_centroid_px,
-                    refined: symmetric.is_some(),
-                    mask_area_px: area_px,
-                    score,
-                    conductor_support_px: support_px,
-                    has_conductor_support: supported,
-                    in_border,
-                    split: inst.split,
-                });
             }
         }
         out.sort_by(|a, b| b.score.total_cmp(&a.score));
         stats.kept = out.len() as u32;
         Ok((out, stats))
+    }
+}
+
+/// What became of one instance.
+enum Outcome {
+    /// Smaller than `min_area_px`.
+    TooSmall,
+    /// Without conductor support, and `keep_unsupported` is off.
+    Unsupported,
+    /// A detection (flagged when unsupported).
+    Kept(SpacerDetection),
+}
+
+/// One instance's detection: area, centroid, the conductor filter, the symmetry refinement.
+fn detect_instance(
+    seg: &SegmentationOutput,
+    frame: Option<&RgbFrame>,
+    inst: &Instance,
+    config: &ExtractConfig,
+) -> Outcome {
+    let cell_area = f64::from(seg.stride) * f64::from(seg.stride);
+    let cells_area: f64 = inst.shares.iter().map(|&s| f64::from(s)).sum();
+    let area_px = (cells_area * cell_area).round().min(f64::from(u32::MAX)) as u32;
+    if area_px < config.min_area_px {
+        return Outcome::TooSmall;
+    }
+    let (mask_centroid_px, score) = centroid(seg, inst, config.weighting);
+    let extent = extent_px(seg, inst);
+    let radius_px = config.filter_radius_px + 0.5 * extent;
+    let support_px = support::conductor_pixels_within(seg, &mask_centroid_px, radius_px);
+    let supported = support_px >= config.min_conductor_px;
+    if !supported && !config.keep_unsupported {
+        return Outcome::Unsupported;
+    }
+    let symmetric =
+        frame.and_then(|f| symmetry::refine(f, &mask_centroid_px, extent, &config.symmetry));
+    let centroid_px = symmetric.unwrap_or(mask_centroid_px);
+    let in_border = support::in_border(
+        &centroid_px,
+        seg.width_px,
+        seg.height_px,
+        config.border_fraction,
+    );
+    Outcome::Kept(SpacerDetection {
+        centroid_px,
+        mask_centroid_px,
+        refined: symmetric.is_some(),
+        mask_area_px: area_px,
+        score,
+        conductor_support_px: support_px,
+        has_conductor_support: supported,
+        in_border,
+        split: inst.split,
+    })
+}
+
+/// Counts an outcome and keeps its detection.
+fn record(outcome: Outcome, stats: &mut ExtractStats, out: &mut Vec<SpacerDetection>) {
+    match outcome {
+        Outcome::TooSmall => stats.too_small += 1,
+        Outcome::Unsupported => stats.unsupported += 1,
+        Outcome::Kept(d) => {
+            stats.unsupported += u32::from(!d.has_conductor_support);
+            stats.refined += u32::from(d.refined);
+            stats.border += u32::from(d.in_border);
+            out.push(d);
+        }
     }
 }
 
