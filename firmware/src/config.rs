@@ -557,6 +557,14 @@ mod tests {
         assert!((c.boresight().angle() - 0.1f64.to_radians()).abs() < 1e-12);
         assert!(c.origin().is_some());
         assert!(OnboardConfig::from_toml("[spacers]\nborder_fraction = 0.7\n").is_err());
+        assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = -0.1\n").is_err());
+        assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = nan\n").is_err());
+        let c = OnboardConfig::from_toml("[spacers]\nmerge_share = 0.0\n").unwrap();
+        assert_eq!(c.extract_config().merge.share, 0.0);
+        assert_eq!(
+            OnboardConfig::default().extract_config().merge,
+            crate::spacers::MergeConfig::default()
+        );
         assert!(OnboardConfig::from_toml("[segmenter]\ntile_px = 500\n").is_err());
         let c = OnboardConfig::from_toml("[segmenter]\nmodel = \"m/fp32.onnx\"\n").unwrap();
         assert_eq!(c.segmenter.model, "m/fp32.onnx");
