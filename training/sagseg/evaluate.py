@@ -275,13 +275,51 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
     return out
 
 
+def upsample_logits(logits: np.ndarray) -> np.ndarray:
+    """3×h×w logits at stride 2 → 3×2h×2w, bilinear with the cells' centres at their pixels' centre
+    (a cell covers pixels 2r, 2r + 1; edges clamped): the full-resolution logits a mask is read from."""
+    _, h, w = logits.shape
+
+    def axis(n):
+        src = (np.arange(2 * n) + 0.5) / 2 - 0.5
+        i0 = np.clip(np.floor(src).astype(int), 0, n - 1)
+        i1 = np.clip(i0 + 1, 0, n - 1)
+        return i0, i1, np.clip(src - np.floor(src), 0, 1) * (src >= 0)
+
+    y0, y1, fy = axis(h)
+    x0, x1, fx = axis(w)
+    rows = logits[:, y0, :] * (1 - fy)[None, :, None] + logits[:, y1, :] * fy[None, :, None]
+    return rows[:, :, x0] * (1 - fx)[None, None, :] + rows[:, :, x1] * fx[None, None, :]
+
+
+def instance_mask(d: dict, shape: tuple[int, int], spacer_full: np.ndarray | None) -> np.ndarray:
+    """A detection's full-resolution mask (u8, `shape`): its cells blown up to their 2×2 pixels, or,
+    with `spacer_full` (the tile's argmax of `upsample_logits` == spacer), the spacer pixels within
+    one cell of the detection's cells (a boundary that follows the logits, not the cell grid; the
+    cells where none of them is left)."""
+    h, w = shape
+    m = np.zeros((h // STRIDE, w // STRIDE), np.uint8)
+    m[d["rr"], d["cc"]] = 1
+    if spacer_full is None:
+        return np.kron(m, np.ones((STRIDE, STRIDE), np.uint8))
+    grown = m.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            grown[max(0, dy):h // STRIDE + min(0, dy), max(0, dx):w // STRIDE + min(0, dx)] |= \
+                m[max(0, -dy):h // STRIDE - max(0, dy), max(0, -dx):w // STRIDE - max(0, dx)]
+    full = (np.kron(grown, np.ones((STRIDE, STRIDE), np.uint8)) & spacer_full).astype(np.uint8)
+    # A component too thin for its upsampled logits to stay spacer anywhere keeps its cells.
+    return full if full.any() else np.kron(m, np.ones((STRIDE, STRIDE), np.uint8))
+
+
 def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radius_px: float = 48.0,
              match_px: float = 8.0, min_visible_px: int = 40, min_visibility: float = 0.9,
-             threads: int = 2) -> dict:
+             threads: int = 2, masks: str = "bilinear") -> dict:
     """Metrics of one ONNX model on a test split. A spacer counts for recall and centroid error
     when at least `min_visibility` of its pixels are visible in the tile and it covers at least
     `min_visible_px` pixels: a spacer cut by the tile border is whole in the overlapping tile
-    onboard, and the centroid of a cut mask is not its projected centre."""
+    onboard, and the centroid of a cut mask is not its projected centre. `masks`: the instance masks
+    scored for AP, "bilinear" (`instance_mask` on the upsampled logits) or "cells" (2×2 blocks)."""
     sess = session(model_path, threads)
     images = test["images"]
     n, h, w = test["classes"].shape
@@ -318,10 +356,9 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
             if len(sel) and area >= min_visible_px:
                 gts.append((sel[0, 1], sel[0, 2]))
         dets = detections(classes[i], prob[i], filter_min_cells, filter_radius_px, image=images[i])
+        spacer_full = upsample_logits(logits[i]).argmax(axis=0) == 2 if masks == "bilinear" else None
         for d in dets:
-            m = np.zeros((h // STRIDE, w // STRIDE), np.uint8)
-            m[d["rr"], d["cc"]] = 1
-            full = np.asfortranarray(np.kron(m, np.ones((STRIDE, STRIDE), np.uint8)))
+            full = np.asfortranarray(instance_mask(d, (h, w), spacer_full))
             rle = mask_util.encode(full)
             rle["counts"] = rle["counts"].decode()
             res.append({"image_id": i, "category_id": 1, "segmentation": rle, "score": d["score"]})

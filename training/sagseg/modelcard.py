@@ -84,7 +84,10 @@ spacer's centre, the mask is not; the rows "mask centroid" are without this step
 "visible" spacers: {visible} (a spacer cut by the tile border is whole in the overlapping tile
 onboard, and a cut mask's centroid is not the projected centre; with the ground-truth masks as
 prediction this measure gives recall 100 % and a 0.24 px median centroid error). Every spacer,
-cut or not, is a ground-truth instance for AP.
+cut or not, is a ground-truth instance for AP. The mask scored for AP is the detection's cells grown by
+one cell and cut to the pixels where the logits, upsampled bilinearly to full resolution, are spacer
+(`evaluate.instance_mask`, since session 18: AP +2.0, AP75 +1.7, AP50 +0.1 points against the cells
+blown up to 2×2 pixels; onboard nothing uses the masks, only the centres).
 These are synthetic-data numbers: the paper's CM-Mask-RCNN AP 73.4 is on real images, not comparable.
 
 | metric | fp32 | int8 | target |
