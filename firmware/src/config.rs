@@ -18,6 +18,7 @@
 //! [spacers]
 //! filter_radius_px = 48.0
 //! min_conductor_px = 32
+//! min_conductor_px_confirmed = 4    # enough where the symmetry refinement confirms the spacer
 //! symmetry_refine = true       # centres from the image's point symmetry (false: mask centroids)
 //! merge_share = 0.1            # fragments within 0.1 × their extent (cells, ≤ 4) are one spacer (0: off)
 //! [segmenter]
@@ -226,6 +227,8 @@ pub struct SpacersSection {
     pub filter_radius_px: f64,
     /// Paper's n, input pixels.
     pub min_conductor_px: u32,
+    /// Conductor pixels enough where the symmetry refinement confirms the spacer.
+    pub min_conductor_px_confirmed: u32,
     /// Smallest mask, input pixels.
     pub min_area_px: u32,
     /// `"probability"` or `"area"`.
@@ -248,6 +251,7 @@ impl Default for SpacersSection {
         Self {
             filter_radius_px: e.filter_radius_px,
             min_conductor_px: e.min_conductor_px,
+            min_conductor_px_confirmed: e.min_conductor_px_confirmed,
             min_area_px: e.min_area_px,
             weighting: e.weighting,
             border_fraction: e.border_fraction,
@@ -491,6 +495,7 @@ impl OnboardConfig {
             min_area_px: s.min_area_px,
             filter_radius_px: s.filter_radius_px,
             min_conductor_px: s.min_conductor_px,
+            min_conductor_px_confirmed: s.min_conductor_px_confirmed,
             keep_unsupported: s.keep_unsupported,
             border_fraction: s.border_fraction,
             split: SplitConfig {
@@ -565,6 +570,12 @@ mod tests {
             OnboardConfig::default().extract_config().merge,
             crate::spacers::MergeConfig::default()
         );
+        assert_eq!(
+            OnboardConfig::default().extract_config(),
+            crate::spacers::ExtractConfig::default()
+        );
+        let c = OnboardConfig::from_toml("[spacers]\nmin_conductor_px_confirmed = 32\n").unwrap();
+        assert_eq!(c.extract_config().min_conductor_px_confirmed, 32);
         assert!(OnboardConfig::from_toml("[segmenter]\ntile_px = 500\n").is_err());
         let c = OnboardConfig::from_toml("[segmenter]\nmodel = \"m/fp32.onnx\"\n").unwrap();
         assert_eq!(c.segmenter.model, "m/fp32.onnx");

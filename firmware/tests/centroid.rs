@@ -359,3 +359,50 @@ fn the_frame_symmetry_corrects_a_lopsided_mask() {
         Err(ExtractError::FrameMismatch { .. })
     ));
 }
+
+/// A spacer whose conductors the net marked in a few cells only (8 px: under `min_conductor_px` 32,
+/// over `min_conductor_px_confirmed` 4) passes the filter where the image's point symmetry confirms
+/// it, and only there: not without the frame, not on a frame with no centre (flat), and not with
+/// support under the confirmed floor.
+#[test]
+fn the_symmetry_confirms_a_spacer_with_little_conductor_support() {
+    use sagscope_firmware::frame::RgbFrame;
+    use sagscope_firmware::segment::synth::spacer_scene;
+    let (cx, cy) = (121.3, 90.6);
+    let (w, h) = (240u32, 180u32);
+    let frame = spacer_scene(w, h, (cx, cy), 0.0, (2.0, 10.0), 8.0, 1e9);
+    let seg_with = |conductor_cells: u32| {
+        let mut seg = empty(w / STRIDE, h / STRIDE);
+        ellipse(&mut seg, Vector2::new(cx + 0.8, cy - 1.5), 2.5, 9.0, 0.0);
+        let row = ((cy - 8.0) / 2.0) as u32;
+        for j in 0..conductor_cells {
+            let k = (row * seg.out_width + 40 + j) as usize;
+            seg.classes[k] = CLASS_CONDUCTOR;
+        }
+        seg
+    };
+    let config = ExtractConfig::default();
+    assert_eq!(
+        (config.min_conductor_px, config.min_conductor_px_confirmed),
+        (32, 4)
+    );
+    let mut ex = SpacerExtractor::new(config);
+    let weak = seg_with(2);
+    let (dets, stats) = ex.extract_with_image(&weak, &frame).unwrap();
+    assert_eq!((dets.len(), stats.unsupported), (1, 0), "{stats:?}");
+    let d = &dets[0];
+    assert!(d.refined && d.has_conductor_support && d.conductor_support_px == 8);
+    assert!((d.centroid_px - Vector2::new(cx, cy)).norm() < 0.2, "{d:?}");
+    // Without the frame, or on a frame with no centre of symmetry, 8 px is too little.
+    let (dets, stats) = ex.extract(&weak).unwrap();
+    assert_eq!((dets.len(), stats.unsupported), (0, 1), "{stats:?}");
+    let flat = RgbFrame::filled(w, h, [100, 100, 100]);
+    let (dets, stats) = ex.extract_with_image(&weak, &flat).unwrap();
+    assert_eq!((dets.len(), stats.unsupported), (0, 1), "{stats:?}");
+    // No conductor cell at all is under the confirmed floor; 32 px passes without the symmetry.
+    let (dets, _) = ex.extract_with_image(&seg_with(0), &frame).unwrap();
+    assert!(dets.is_empty());
+    let (dets, _) = ex.extract(&seg_with(8)).unwrap();
+    assert_eq!(dets.len(), 1);
+    assert!(dets[0].has_conductor_support && !dets[0].refined);
+}

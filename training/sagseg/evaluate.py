@@ -4,7 +4,8 @@ Post-processing mirrors the onboard pipeline (firmware, `ExtractConfig::default(
 classes and P(spacer) at stride 2 → 8-connected components of the spacer class (≥ 2 cells =
 8 px; the fragments of one spacer merged where the image's symmetry confirms it, `merge_groups`) → centroid weighted by P(spacer) over the component → false-detection filter "at least
 `filter_min_cells` conductor cells (8 = 32 px) within `filter_radius_px` (48 px) plus half the
-mask's larger bounding-box side of the centroid" → each kept detection's centre moved to the
+mask's larger bounding-box side of the centroid", or `FILTER_MIN_CELLS_CONFIRMED` (1 = 4 px) where
+the symmetry refinement succeeds → each kept detection's centre moved to the
 image's centre of point symmetry (`refine_centroid`, as `firmware/src/spacers/symmetry.rs`) →
 detections. Not mirrored: the onboard split of touching instances (rare on single tiles).
 """
@@ -229,14 +230,19 @@ def refine_centroid(image: np.ndarray, x: float, y: float, extent_px: float):
     return (rx, ry)
 
 
+FILTER_MIN_CELLS_CONFIRMED = 1
+
+
 def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, filter_radius_px: float,
-               min_cells: int = 2, image: np.ndarray | None = None):
+               min_cells: int = 2, image: np.ndarray | None = None,
+               filter_min_cells_confirmed: int = FILTER_MIN_CELLS_CONFIRMED):
     """Detections of one tile: list of dicts with centroid (px), score, cells, kept flag. The
     conductor search disc has radius `filter_radius_px` plus half the mask's larger bounding-box
     side (a spacer clamps its conductors at its ends, so a near spacer's conductors lie far from
     its centroid), as onboard (`firmware/src/spacers`). With `image` (the tile) every kept
-    detection's centre is refined by the image's point symmetry (`refine_centroid`); `mask_x`,
-    `mask_y` keep the mask centroid."""
+    detection's centre is refined by the image's point symmetry (`refine_centroid`), and a detection
+    with fewer conductor cells, down to `filter_min_cells_confirmed`, is kept where that refinement
+    succeeds (the firmware's `min_conductor_px_confirmed`); `mask_x`, `mask_y` keep the mask centroid."""
     out = []
     cond_r, cond_c = np.nonzero(classes == 1)
     cond_x = cond_c * STRIDE + (STRIDE - 1) / 2
@@ -250,8 +256,9 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
         extent = STRIDE * (1 + max(rr.max() - rr.min(), cc.max() - cc.min()))
         radius = filter_radius_px + 0.5 * extent
         n_cond = int((np.hypot(cond_x - x, cond_y - y) <= radius).sum())
-        kept = n_cond >= filter_min_cells
-        refined = refine_centroid(image, x, y, extent) if image is not None and kept else None
+        weak = n_cond >= min(filter_min_cells, filter_min_cells_confirmed)
+        refined = refine_centroid(image, x, y, extent) if image is not None and weak else None
+        kept = n_cond >= filter_min_cells or (weak and refined is not None)
         rx, ry = refined if refined is not None else (x, y)
         return dict(x=rx, y=ry, mask_x=x, mask_y=y, refined=refined is not None,
                     score=float(prob[rr, cc].mean()) / 255.0, rr=rr, cc=cc, extent=extent,
@@ -404,6 +411,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
         centroid_err_mask_p95_px=float(np.nanpercentile(errs_mask, 95)),
         recall=n_hit / max(1, n_vis), visible_spacers=n_vis,
         false_per_tile_filtered=n_fp_kept / n, false_per_tile_raw=n_fp_raw / n, tiles=n,
-        filter=f">= {filter_min_cells} conductor cells within {filter_radius_px} px + half the mask extent",
+        filter=(f">= {filter_min_cells} conductor cells within {filter_radius_px} px + half the mask extent "
+                f"(>= {FILTER_MIN_CELLS_CONFIRMED} where the symmetry refinement succeeds)"),
         visible=f"visibility >= {min_visibility} and >= {min_visible_px} px",
     ), classes

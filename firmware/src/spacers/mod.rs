@@ -16,7 +16,10 @@
 //! spacer clamps its conductors at its ends, so the conductors of a near (large) spacer lie
 //! further from its centroid than a fixed radius reaches: on 800 training-cover sim tiles a fixed
 //! 24 px disc dropped 56 of 193 correct detections (29 %, median area 2600 px); with the disc
-//! grown by half the extent (and the 48 px / 32 px defaults) none.
+//! grown by half the extent (and the 48 px / 32 px defaults) none. A detection with fewer conductor
+//! pixels, down to `min_conductor_px_confirmed`, passes where the image's point symmetry confirms it
+//! (the refinement below succeeds): a spacer whose conductors the net sees only in pieces (session 18:
+//! held-out recall fp32 88.9 → 90.2 %, int8 86.9 → 87.6 %, false detections unchanged).
 //!
 //! With the frame at hand ([`SpacerExtractor::extract_with_image`]) every kept detection's centroid is
 //! then moved to the image's centre of point symmetry ([`symmetry`]): 1.45 → 0.46 px median error on
@@ -56,6 +59,9 @@ pub struct ExtractConfig {
     pub filter_radius_px: f64,
     /// Conductor pixels needed within the radius (paper's n), input pixels (cells × stride²).
     pub min_conductor_px: u32,
+    /// Fewer conductor pixels, down to this many, suffice where the symmetry refinement succeeds
+    /// (with the frame and the refinement on; values above `min_conductor_px` act as it).
+    pub min_conductor_px_confirmed: u32,
     /// Keep detections that fail the filter (flagged without conductor support) instead of
     /// dropping them.
     pub keep_unsupported: bool,
@@ -78,6 +84,7 @@ impl Default for ExtractConfig {
             min_area_px: 8,
             filter_radius_px: 48.0,
             min_conductor_px: 32,
+            min_conductor_px_confirmed: 4,
             keep_unsupported: false,
             border_fraction: 0.1,
             max_components: 4096,
@@ -104,7 +111,8 @@ pub struct SpacerDetection {
     pub score: f64,
     /// Conductor pixels within the filter radius (cells × stride²).
     pub conductor_support_px: u32,
-    /// The filter found at least `min_conductor_px` conductor pixels.
+    /// The filter passed: at least `min_conductor_px` conductor pixels, or at least
+    /// `min_conductor_px_confirmed` and a symmetry-refined centre.
     pub has_conductor_support: bool,
     /// The centroid lies in the border band.
     pub in_border: bool,
@@ -313,12 +321,20 @@ fn detect_instance(
     let extent = extent_px(seg, inst);
     let radius_px = config.filter_radius_px + 0.5 * extent;
     let support_px = support::conductor_pixels_within(seg, &mask_centroid_px, radius_px);
-    let supported = support_px >= config.min_conductor_px;
-    if !supported && !config.keep_unsupported {
+    let strong = support_px >= config.min_conductor_px;
+    let weak = support_px
+        >= config
+            .min_conductor_px_confirmed
+            .min(config.min_conductor_px);
+    if !weak && !config.keep_unsupported {
         return Outcome::Unsupported;
     }
     let symmetric =
         frame.and_then(|f| symmetry::refine(f, &mask_centroid_px, extent, &config.symmetry));
+    let supported = strong || (weak && symmetric.is_some());
+    if !supported && !config.keep_unsupported {
+        return Outcome::Unsupported;
+    }
     let centroid_px = symmetric.unwrap_or(mask_centroid_px);
     let in_border = support::in_border(
         &centroid_px,
