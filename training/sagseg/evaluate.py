@@ -304,19 +304,21 @@ def instance_mask(d: dict, shape: tuple[int, int], spacer_full: np.ndarray | Non
     with `spacer_full` (the tile's argmax of `upsample_logits` == spacer), the spacer pixels within
     one cell of the detection's cells (a boundary that follows the logits, not the cell grid; the
     cells where none of them is left)."""
-    h, w = shape
-    m = np.zeros((h // STRIDE, w // STRIDE), np.uint8)
+    h, w = shape[0] // STRIDE, shape[1] // STRIDE
+    block = np.ones((STRIDE, STRIDE), np.uint8)
+    m = np.zeros((h, w), np.uint8)
     m[d["rr"], d["cc"]] = 1
+    cells = np.kron(m, block)
     if spacer_full is None:
-        return np.kron(m, np.ones((STRIDE, STRIDE), np.uint8))
+        return cells
     grown = m.copy()
     for dy in (-1, 0, 1):
         for dx in (-1, 0, 1):
-            grown[max(0, dy):h // STRIDE + min(0, dy), max(0, dx):w // STRIDE + min(0, dx)] |= \
-                m[max(0, -dy):h // STRIDE - max(0, dy), max(0, -dx):w // STRIDE - max(0, dx)]
-    full = (np.kron(grown, np.ones((STRIDE, STRIDE), np.uint8)) & spacer_full).astype(np.uint8)
+            grown[max(0, dy):h + min(0, dy), max(0, dx):w + min(0, dx)] |= \
+                m[max(0, -dy):h - max(0, dy), max(0, -dx):w - max(0, dx)]
+    full = (np.kron(grown, block) & spacer_full).astype(np.uint8)
     # A component too thin for its upsampled logits to stay spacer anywhere keeps its cells.
-    return full if full.any() else np.kron(m, np.ones((STRIDE, STRIDE), np.uint8))
+    return full if full.any() else cells
 
 
 def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radius_px: float = 48.0,
