@@ -22,7 +22,7 @@ def groups(rows, share=0.1, max_gap=4):
     """Groups of component indices; `components` numbers them in raster order of their first cell,
     as the firmware's labeller does."""
     mask = np.array([[c == "#" for c in r] for r in rows])
-    return sorted(merge_groups(components(mask), mask.shape, share, max_gap))
+    return sorted(merge_groups(components(mask), share, max_gap))
 
 
 def test_the_firmware_unit_test_grids_give_the_same_groups():

@@ -93,7 +93,7 @@ MERGE_SHARE = 0.1
 MERGE_MAX_GAP = 4
 
 
-def merge_groups(comps, shape, share: float = MERGE_SHARE, max_gap: int = MERGE_MAX_GAP):
+def merge_groups(comps, share: float = MERGE_SHARE, max_gap: int = MERGE_MAX_GAP):
     """Groups of component indices (lists, ascending) that may be one spacer: components a and b
     join when their cells come within max(g_a, g_b) background cells of each other (chessboard),
     g = min(max_gap, round(share × extent in cells)) rounded half away from zero, transitively — the
@@ -265,7 +265,8 @@ def detections(classes: np.ndarray, prob: np.ndarray, filter_min_cells: int, fil
                     n_cond=n_cond, kept=kept)
 
     comps = components(classes == 2)
-    for group in merge_groups(comps, classes.shape, MERGE_SHARE, MERGE_MAX_GAP):
+    # The module's constants read at call time (`training/postproc_variants.py` sets them).
+    for group in merge_groups(comps, MERGE_SHARE, MERGE_MAX_GAP):
         if len(group) > 1:
             # A merge stands only where the image's point symmetry confirms the merged centre.
             rr = np.concatenate([comps[k][0] for k in group])

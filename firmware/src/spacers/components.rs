@@ -78,7 +78,7 @@ impl Default for MergeConfig {
 /// first member) that are one instance: components `a` and `b` join when some cell of one lies
 /// within `max(g_a, g_b) + 1` cells (chessboard distance) of a cell of the other, i.e. with at most
 /// `max(g_a, g_b)` background cells between them, `g` the component's gap ([`MergeConfig`]).
-/// Joins are transitive. The same rule as `training/sagseg/evaluate.py` `merge_fragments`.
+/// Joins are transitive. The same rule as `training/sagseg/evaluate.py` `merge_groups`.
 pub fn merge_fragments(comps: &[&[u32]], width: usize, config: &MergeConfig) -> Vec<Vec<usize>> {
     let n = comps.len();
     if n < 2
@@ -117,10 +117,11 @@ pub fn merge_fragments(comps: &[&[u32]], width: usize, config: &MergeConfig) -> 
     }
     for a in 0..n {
         for b in a + 1..n {
-            let reach = gaps[a].max(gaps[b]) + 1;
-            if gaps[a].max(gaps[b]) == 0 {
+            let gap = gaps[a].max(gaps[b]);
+            if gap == 0 {
                 continue;
             }
+            let reach = gap + 1;
             let (ax0, ax1, ay0, ay1) = boxes[a];
             let (bx0, bx1, by0, by1) = boxes[b];
             let dx = bx0.saturating_sub(ax1).max(ax0.saturating_sub(bx1));
