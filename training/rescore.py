@@ -56,7 +56,8 @@ def main() -> None:
         np.savez(test_npz, **load_sim_dir(d))
     test = load_npz(test_npz)
     for name in ("fp32", "int8"):
-        metrics, _ = evaluate(str(args.models / f"spacer-seg-{name}.onnx"), test)
+        metrics, _ = evaluate(str(args.models / f"spacer-seg-{name}.onnx"), test,
+                              mask_logit_offset=m["model"].get("mask_logit_offset"))
         print(f"{name}: {metrics}")
         m[name] = metrics
     m["scored"] = dict(command="python training/rescore.py", date=datetime.date.today().isoformat(),

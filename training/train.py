@@ -28,7 +28,7 @@ sys.path.insert(0, str(HERE))
 
 from sagseg.data import build_datasets, load_npz, soft_targets  # noqa: E402
 from sagseg.evaluate import evaluate, run_logits, session  # noqa: E402
-from sagseg.model import SagSeg, count_params, export_onnx, macs_per_input_pixel  # noqa: E402
+from sagseg.model import OUTPUT_STRIDE, SagSeg, count_params, export_onnx, macs_per_input_pixel  # noqa: E402
 from sagseg.modelcard import write_model_card  # noqa: E402
 from sagseg.quantize import depthwise_convs, head_conv, quantize  # noqa: E402
 
@@ -66,9 +66,10 @@ def photometric(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     return torch.where(keep, x, y).contiguous()
 
 
-def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator, w: torch.Tensor | None = None):
+def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator, w: torch.Tensor | None = None,
+            labels: torch.Tensor | None = None):
     """Random 90° rotations and flips (label preserving), applied per batch to the crops, their
-    targets and their cell weights alike."""
+    targets, their cell weights and their full-resolution labels alike."""
     k = int(torch.randint(0, 4, (1,), generator=g))
     flip = bool(int(torch.randint(0, 2, (1,), generator=g)))
 
@@ -78,16 +79,17 @@ def augment(x: torch.Tensor, y: torch.Tensor, g: torch.Generator, w: torch.Tenso
         a = torch.rot90(a, k, (2, 3))
         return a.flip(3) if flip else a
 
-    return t(x), t(y), t(w)
+    return t(x), t(y), t(w), t(labels)
 
 
-def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator, weights=None):
+def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator, weights=None, classes=None):
     """crop×crop windows at even offsets (so the stride-2 targets stay aligned; the net sees
     every even phase of its 16-px grid, as tiles at even origins do onboard);
     a fraction SPACER_CROP_P of them centred near a spacer when the tile has one (spacer pixels
-    are rare: ≈ 1.4 % of the sim's tile pixels)."""
+    are rare: ≈ 1.4 % of the sim's tile pixels). With `classes` (N×H×W u8) the crops' full-resolution
+    class labels come back too (N×1×crop×crop, int64), else None."""
     n, h, w, _ = images.shape
-    xs, ys, ws = [], [], []
+    xs, ys, ws, ls = [], [], [], []
     for i in idx.tolist():
         cs = centres_by_tile.get(i)
         if cs and float(torch.rand(1, generator=g)) < SPACER_CROP_P:
@@ -103,8 +105,11 @@ def crops(images, targets, centres_by_tile, idx, crop: int, g: torch.Generator, 
         ys.append(targets[i, :, y0 // 2 : (y0 + crop) // 2, x0 // 2 : (x0 + crop) // 2])
         if weights is not None:
             ws.append(weights[i, :, y0 // 2 : (y0 + crop) // 2, x0 // 2 : (x0 + crop) // 2])
+        if classes is not None:
+            ls.append(classes[i, y0 : y0 + crop, x0 : x0 + crop])
     x = torch.stack(xs).permute(0, 3, 1, 2).float().div_(255.0)
-    return x, torch.stack(ys), (torch.stack(ws).float() if ws else None)
+    labels = torch.stack(ls)[:, None].long() if ls else None
+    return x, torch.stack(ys), (torch.stack(ws).float() if ws else None), labels
 
 
 def instance_weights(instances: np.ndarray, ref_area_px: float, max_weight: float, stride: int = 2) -> np.ndarray:
@@ -126,9 +131,23 @@ def instance_weights(instances: np.ndarray, ref_area_px: float, max_weight: floa
     return out
 
 
-def loss_fn(logits: torch.Tensor, target: torch.Tensor, cell_w: torch.Tensor | None = None) -> torch.Tensor:
+def mask_logit_offset() -> list[float]:
+    """What the full-resolution masks are read from: logits + this offset (−log of the class weights)
+    are the per-cell class area fractions' log-odds, since the class-weighted soft cross-entropy's
+    optimum is softmax(logits) ∝ weight × fraction. Stored in the metrics (`model.mask_logit_offset`)
+    for `evaluate`."""
+    return [-math.log(float(c)) for c in CLASS_WEIGHTS]
+
+
+def loss_fn(logits: torch.Tensor, target: torch.Tensor, cell_w: torch.Tensor | None = None,
+            labels: torch.Tensor | None = None, fullres_weight: float = 0.0) -> torch.Tensor:
     """Class-weighted soft cross-entropy + soft Dice on the spacer channel; `cell_w` (N×1×h×w, from
-    `instance_weights`) weighs both per output cell."""
+    `instance_weights`) weighs both per output cell. With `fullres_weight` > 0 and the crops'
+    full-resolution `labels` (N×1×H×W), plus that times the cross-entropy of the bilinearly upsampled
+    (align_corners=False, as `evaluate.upsample_logits`) offset logits (`mask_logit_offset`: the
+    fractions' log-odds, so this term and the class weights ask the same of each cell) against the
+    pixels' classes, each pixel weighed by its cell's `cell_w`: it trains the boundary the AP masks
+    are read from, inside the cells."""
     logp = F.log_softmax(logits, dim=1)
     w = CLASS_WEIGHTS.view(1, 3, 1, 1)
     cw = torch.ones_like(logits[:, :1]) if cell_w is None else cell_w
@@ -136,11 +155,19 @@ def loss_fn(logits: torch.Tensor, target: torch.Tensor, cell_w: torch.Tensor | N
     p = logp.exp()[:, 2:3]
     t = target[:, 2:3]
     dice = 1 - (2 * (cw * p * t).sum() + 1) / ((cw * p).sum() + (cw * t).sum() + 1)
-    return ce + 0.5 * dice
+    loss = ce + 0.5 * dice
+    if fullres_weight > 0 and labels is not None:
+        offset = torch.tensor(mask_logit_offset()).view(1, 3, 1, 1)
+        up = F.interpolate(logits + offset, scale_factor=OUTPUT_STRIDE, mode="bilinear", align_corners=False)
+        nll = -F.log_softmax(up, dim=1).gather(1, labels)
+        pw = F.interpolate(cw, scale_factor=OUTPUT_STRIDE, mode="nearest")
+        loss = loss + fullres_weight * (pw * nll).sum() / pw.sum()
+    return loss
 
 
 def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, seed: int, log, crop: int,
-          max_lr: float = 4e-3, balance_area_px: float = 0.0, balance_max: float = 4.0):
+          max_lr: float = 4e-3, balance_area_px: float = 0.0, balance_max: float = 4.0,
+          fullres_weight: float = 0.0):
     torch.manual_seed(seed)
     g = torch.Generator().manual_seed(seed)
     images = torch.from_numpy(train_set["images"])  # N H W 3 u8
@@ -152,6 +179,9 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
     if balance_area_px > 0:
         weights = torch.from_numpy(instance_weights(train_set["instances"], balance_area_px, balance_max))
         log(f"instance-balanced loss: weight sqrt({balance_area_px:.0f} px / area) in [1, {balance_max:g}]")
+    classes = torch.from_numpy(train_set["classes"]) if fullres_weight > 0 else None
+    if classes is not None:
+        log(f"full-resolution mask loss, weight {fullres_weight:g}")
     n = len(images)
     steps_per_epoch = n // batch
     total_steps = steps_per_epoch * max_epochs
@@ -166,10 +196,10 @@ def train(model, train_set: dict, minutes: float, max_epochs: int, batch: int, s
         run = 0.0
         for b in range(steps_per_epoch):
             idx = perm[b * batch : (b + 1) * batch]
-            x, y, w = crops(images, targets, centres_by_tile, idx, crop, g, weights)
-            x, y, w = augment(photometric(x, g), y, g, w)
+            x, y, w, lab = crops(images, targets, centres_by_tile, idx, crop, g, weights, classes)
+            x, y, w, lab = augment(photometric(x, g), y, g, w, lab)
             x = x.contiguous(memory_format=torch.channels_last)
-            loss = loss_fn(model(x), y, w)
+            loss = loss_fn(model(x), y, w, lab, fullres_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             # One-cycle on progress = max(step fraction, time fraction): warm-up 5 %, cosine
@@ -279,6 +309,8 @@ def main():
                     help="instance-balanced loss: cells of a spacer of area A px weigh sqrt(PX / A), "
                          "clamped to [1, --balance-max] (0: off, as before session 14)")
     ap.add_argument("--balance-max", type=float, default=4.0)
+    ap.add_argument("--fullres-weight", type=float, default=0.0,
+                    help="weight of the full-resolution mask loss (loss_fn; 0: off, as before session 19)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-textures", action="store_true",
                     help="no photo-textured land cover in the training split (training/textures.py)")
@@ -319,7 +351,9 @@ def main():
         model.load_state_dict(torch.load(args.resume))
         log(f"resumed from {args.resume}")
     info = dict(params=count_params(model), macs_per_px=macs_per_input_pixel(model), channels=args.channels,
-                half_res=args.half_res, balance_area_px=args.balance_area, balance_max=args.balance_max)
+                half_res=args.half_res, balance_area_px=args.balance_area, balance_max=args.balance_max,
+                fullres_weight=args.fullres_weight,
+                mask_logit_offset=mask_logit_offset() if args.fullres_weight > 0 else None)
     log(f"model: {info}")
     if args.total_minutes:
         args.minutes = args.total_minutes - (time.time() - t_start) / 60 - POST_MINUTES
@@ -328,7 +362,7 @@ def main():
         tr = json.loads((args.data / "training.json").read_text())
     else:
         tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
-                   args.lr, args.balance_area, args.balance_max)
+                   args.lr, args.balance_area, args.balance_max, args.fullres_weight)
         if args.resume and (args.data / "training.json").exists():
             prev = json.loads((args.data / "training.json").read_text())
             tr = dict(steps=prev["steps"] + tr["steps"], seconds=prev["seconds"] + tr["seconds"],
@@ -356,8 +390,8 @@ def main():
     qinfo["calibration_tiles"] = len(calib)
     log(f"quantized: {qinfo}")
 
-    m32, _ = evaluate(str(fp32), test_set)
-    m8, _ = evaluate(str(int8), test_set)
+    m32, _ = evaluate(str(fp32), test_set, mask_logit_offset=info["mask_logit_offset"])
+    m8, _ = evaluate(str(int8), test_set, mask_logit_offset=info["mask_logit_offset"])
     log(f"fp32: {m32}")
     log(f"int8: {m8}")
     manifest = write_fixtures(out / "fixtures", test_set, int8, fp32, 4 if not args.quick else 2)

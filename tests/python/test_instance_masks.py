@@ -1,7 +1,7 @@
 """The evaluation's full-resolution instance masks (`training/sagseg/evaluate.py`): `upsample_logits`
 against OpenCV's bilinear resize (half-pixel centres, edges replicated: the same convention), and
 `instance_mask`'s three cases (2×2 cells; the spacer pixels within one cell of the detection's
-cells; the cells where no upsampled pixel is spacer).
+cells; the cells where no upsampled pixel is spacer), and `spacer_pixels`' class offset.
 
 Needs: numpy, onnxruntime, pycocotools (imported by the evaluation module) and opencv-python-headless.
 """
@@ -16,7 +16,7 @@ pytest.importorskip("onnxruntime")
 pytest.importorskip("pycocotools")
 cv2 = pytest.importorskip("cv2")
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "training"))
-from sagseg.evaluate import instance_mask, upsample_logits  # noqa: E402
+from sagseg.evaluate import instance_mask, spacer_pixels, upsample_logits  # noqa: E402
 
 
 def test_upsampled_logits_are_opencvs_bilinear_resize():
@@ -54,3 +54,19 @@ def test_instance_masks_follow_the_logits_within_one_cell_of_the_detection():
     thin = np.zeros((12, 16), bool)
     thin[5, 5:9] = True
     np.testing.assert_array_equal(instance_mask(d, (12, 16), thin), thin.astype(np.uint8))
+
+
+def test_the_class_offset_moves_the_spacer_boundary():
+    # A spacer cell that wins by log 2 over background: spacer everywhere near it without an offset; with
+    # −log 3 on the spacer class (a class weight of 3 taken out) background wins wherever the interpolated
+    # margin is below log 3, i.e. everywhere here.
+    logits = np.zeros((3, 4, 4), np.float32)
+    logits[1] = -5.0
+    logits[2, 1:3, 1:3] = np.log(2.0)
+    plain = spacer_pixels(logits)
+    assert plain[2:6, 2:6].all() and not plain[0, 0]
+    np.testing.assert_array_equal(plain, upsample_logits(logits).argmax(axis=0) == 2)
+    assert not spacer_pixels(logits, [0.0, 0.0, -np.log(3.0)]).any()
+    # The offset is per class: raising the background by the same amount does the same.
+    np.testing.assert_array_equal(spacer_pixels(logits, [np.log(3.0), 0.0, 0.0]),
+                                  spacer_pixels(logits, [0.0, 0.0, -np.log(3.0)]))

@@ -300,6 +300,14 @@ def upsample_logits(logits: np.ndarray) -> np.ndarray:
     return rows[:, :, x0] * (1 - fx)[None, None, :] + rows[:, :, x1] * fx[None, None, :]
 
 
+def spacer_pixels(logits: np.ndarray, offset=None) -> np.ndarray:
+    """The full-resolution spacer pixels of one tile's 3×h×w logits: the argmax of `upsample_logits` of
+    the logits plus `offset` (3 floats, or None for none) per class."""
+    if offset is not None:
+        logits = logits + np.asarray(offset, logits.dtype)[:, None, None]
+    return upsample_logits(logits).argmax(axis=0) == 2
+
+
 def instance_mask(d: dict, shape: tuple[int, int], spacer_full: np.ndarray | None) -> np.ndarray:
     """A detection's full-resolution mask (u8, `shape`): its cells blown up to their 2×2 pixels, or,
     with `spacer_full` (the tile's argmax of `upsample_logits` == spacer), the spacer pixels within
@@ -324,12 +332,14 @@ def instance_mask(d: dict, shape: tuple[int, int], spacer_full: np.ndarray | Non
 
 def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radius_px: float = 48.0,
              match_px: float = 8.0, min_visible_px: int = 40, min_visibility: float = 0.9,
-             threads: int = 2, masks: str = "bilinear") -> dict:
+             threads: int = 2, masks: str = "bilinear", mask_logit_offset=None) -> dict:
     """Metrics of one ONNX model on a test split. A spacer counts for recall and centroid error
     when at least `min_visibility` of its pixels are visible in the tile and it covers at least
     `min_visible_px` pixels: a spacer cut by the tile border is whole in the overlapping tile
     onboard, and the centroid of a cut mask is not its projected centre. `masks`: the instance masks
-    scored for AP, "bilinear" (`instance_mask` on the upsampled logits) or "cells" (2×2 blocks)."""
+    scored for AP, "bilinear" (`instance_mask` on the upsampled logits) or "cells" (2×2 blocks);
+    `mask_logit_offset` (3 floats, the model's `metrics.json` `model.mask_logit_offset`, from a training
+    with the full-resolution mask loss) is added to the logits before they are upsampled."""
     sess = session(model_path, threads)
     images = test["images"]
     n, h, w = test["classes"].shape
@@ -366,7 +376,7 @@ def evaluate(model_path: str, test: dict, filter_min_cells: int = 8, filter_radi
             if len(sel) and area >= min_visible_px:
                 gts.append((sel[0, 1], sel[0, 2]))
         dets = detections(classes[i], prob[i], filter_min_cells, filter_radius_px, image=images[i])
-        spacer_full = upsample_logits(logits[i]).argmax(axis=0) == 2 if masks == "bilinear" else None
+        spacer_full = spacer_pixels(logits[i], mask_logit_offset) if masks == "bilinear" else None
         for d in dets:
             full = np.asfortranarray(instance_mask(d, (h, w), spacer_full))
             rle = mask_util.encode(full)

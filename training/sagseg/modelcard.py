@@ -54,7 +54,7 @@ Training: AdamW, one-cycle LR 4e-3 over the epochs or the time budget, whichever
 rotations and flips, per-crop photometric randomisation on 80 % of the crops (channel gains, grey,
 contrast, brightness, gamma, polarity inversion: `train.photometric`, so the net keys on shape, not on
 the training covers' colours), loss = class-weighted soft cross-entropy (weights 1 / 2 / 3) against per-cell
-class area fractions + 0.5 · soft Dice on the spacer channel{balance}; {steps} steps ({epochs:.1f} epochs),
+class area fractions + 0.5 · soft Dice on the spacer channel{balance}{fullres}; {steps} steps ({epochs:.1f} epochs),
 {train_s:.0f} s on {threads} of the 2-core machine, shared with other work (torch {torch}). One command:
 `{command}` (data, training, export,
 quantization, evaluation, fixtures, this card).
@@ -87,7 +87,7 @@ prediction this measure gives recall 100 % and a 0.24 px median centroid error).
 cut or not, is a ground-truth instance for AP. The mask scored for AP is the detection's cells grown by
 one cell and cut to the pixels where the logits, upsampled bilinearly to full resolution, are spacer
 (`evaluate.instance_mask`, since session 18: AP +2.0, AP75 +1.7, AP50 +0.1 points against the cells
-blown up to 2×2 pixels; onboard nothing uses the masks, only the centres).
+blown up to 2×2 pixels; onboard nothing uses the masks, only the centres){mask_offset}.
 These are synthetic-data numbers: the paper's CM-Mask-RCNN AP 73.4 is on real images, not comparable.
 
 | metric | fp32 | int8 | target |
@@ -106,6 +106,23 @@ def _balance_text(model: dict) -> str:
     return (f", both weighted per output cell by the spacer's size (`train.instance_weights`: a cell of a"
             f"\nspacer of area A px weighs √({a:.0f} px / A) clamped to [1, {model.get('balance_max', 4.0):g}], "
             "every other cell 1, so a far spacer\ncounts about as much as a near one)")
+
+
+def _fullres_text(model: dict) -> str:
+    lam = model.get("fullres_weight", 0.0)
+    if not lam:
+        return ""
+    return (f", + {lam:g} × a full-resolution mask loss (`train.loss_fn`, since session 19): the\n"
+            "cross-entropy, against each pixel's class, of the logits plus −log of the class weights (the cells'\n"
+            "class fractions' log-odds) upsampled bilinearly, each pixel weighed as its cell")
+
+
+def _mask_offset_text(model: dict) -> str:
+    off = model.get("mask_logit_offset")
+    if not off:
+        return ""
+    return (", the logits first offset by " + " / ".join(f"{o:+.3f}" for o in off)
+            + " (−log of the class weights: what the full-resolution mask loss trains)")
 
 
 def write_model_card(models_dir: Path, m: dict) -> None:
@@ -138,7 +155,8 @@ def write_model_card(models_dir: Path, m: dict) -> None:
         filt=m["int8"]["filter"], visible=m["int8"].get("visible", "≥ 40 px visible"),
         command=m.get("command", "training/.venv/bin/python training/train.py --total-minutes 84"),
         textures=m["data"].get("textures") or "not used (not available when the data were made)",
-        balance=_balance_text(m["model"]),
+        balance=_balance_text(m["model"]), fullres=_fullres_text(m["model"]),
+        mask_offset=_mask_offset_text(m["model"]),
         threads="one thread" if tr.get("threads", 2) == 1 else f"{tr.get('threads', 2)} threads",
     )
     a, b = m["fp32"], m["int8"]
