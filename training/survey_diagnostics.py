@@ -20,7 +20,7 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
         span's common shift, what the IMU's bias makes) and the spread about it (what the centroids make)
 
 `poses` and `spacers` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
-(the training venv or the test venv). Results of session 9: README, "Two commands".
+(the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
 """
 from __future__ import annotations
 
