@@ -342,12 +342,12 @@ mod tests {
     }
 
     /// Why one track cannot see the harsh scenario's slow IMU bias (`docs/accuracy.md`, "Most of
-    /// harsh's error …"): turn every view of a forward-looking track by the same pitch and the point moves by decimetres,
-    /// while what is left in the rays is a small share of the turn — far below the per-view attitude
-    /// noise that comes with such a bias. 12 views at 40 … 15 m horizontal range, 0.5°: the point moves
-    /// 0.43 m up and 0.08–0.26 m along; 1.2–1.7 px stay in the rays of a 23 px turn (5–7 %). Whether
-    /// many tracks together can is what the solve's bias knots try (`docs/accuracy.md`: they move the error
-    /// between seeds rather than remove it).
+    /// harsh's error …"): turn every view of a forward-looking track by the same pitch and the point
+    /// moves by decimetres, while what is left in the rays is a small share of the turn — far below
+    /// the per-view attitude noise that comes with such a bias. 12 views at 40 … 15 m horizontal
+    /// range, 0.5°: the point moves 0.43 m up and 0.08–0.26 m along; 1.2–1.7 px stay in the rays of a
+    /// 23 px turn (5–7 %). Whether many tracks together can is what the solve's bias knots try
+    /// (`docs/accuracy.md`: they move the error between seeds rather than remove it).
     #[test]
     fn a_common_pitch_bias_moves_the_point_and_hides_from_the_rays() {
         let camera = CameraModel::phantom4rtk();
