@@ -131,6 +131,11 @@ def instance_weights(instances: np.ndarray, ref_area_px: float, max_weight: floa
     return out
 
 
+# The model-info keys that describe how the weights were trained, not the architecture: kept in
+# DATA/training.json so that `--export-only` records them from there.
+TRAINED_WITH = ("balance_area_px", "balance_max", "fullres_weight", "mask_logit_offset")
+
+
 def mask_logit_offset() -> list[float]:
     """What the full-resolution masks are read from: logits + this offset (−log of the class weights)
     are the per-cell class area fractions' log-odds, since the class-weighted soft cross-entropy's
@@ -360,6 +365,12 @@ def main():
         log(f"training budget {args.minutes:.1f} min")
     if args.export_only:
         tr = json.loads((args.data / "training.json").read_text())
+        # The loss settings are the ones the weights were trained with (recorded since session 20), not
+        # this command line's: a λ > 0 model keeps its mask_logit_offset without --fullres-weight again.
+        recorded = {k: v for k, v in tr.get("model", {}).items() if k in TRAINED_WITH}
+        if recorded:
+            info.update(recorded)
+            log(f"loss settings of the weights (training.json): {recorded}")
     else:
         tr = train(model, train_set, args.minutes, args.epochs, args.batch, args.seed_train, log, args.crop,
                    args.lr, args.balance_area, args.balance_max, args.fullres_weight)
@@ -370,6 +381,7 @@ def main():
                       stages=prev.get("stages", [prev]) + [dict(tr, lr=args.lr, resumed=str(args.resume))])
         tr["command"] = command
         tr["threads"] = args.threads
+        tr["model"] = {k: info[k] for k in TRAINED_WITH}
         (args.data / "training.json").write_text(json.dumps(tr, indent=2) + "\n")
     model.eval()
     model = model.to(memory_format=torch.contiguous_format)
