@@ -1,5 +1,6 @@
 //! sagscope firmware.
 
+pub mod conductors;
 pub mod config;
 pub mod detector;
 pub mod frame;

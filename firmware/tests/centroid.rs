@@ -16,6 +16,7 @@ fn empty(w: u32, h: u32) -> SegmentationOutput {
         out_height: h,
         classes: vec![0; (w * h) as usize],
         spacer_prob: vec![0; (w * h) as usize],
+        conductor_prob: vec![0; (w * h) as usize],
         tiles_run: 1,
         tiles_skipped: 0,
     }

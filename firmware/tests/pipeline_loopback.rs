@@ -38,8 +38,10 @@ impl Detector for Synthetic {
         let (ow, oh) = (frame.width_px / 2, frame.height_px / 2);
         let mut classes = vec![0u8; (ow * oh) as usize];
         let mut prob = vec![0u8; (ow * oh) as usize];
+        let mut wire = vec![0u8; (ow * oh) as usize];
         for j in 0..ow {
             classes[(56 * ow + j) as usize] = CLASS_CONDUCTOR;
+            wire[(56 * ow + j) as usize] = 230;
         }
         // A 4×4-cell square, cells 98..=101 × 48..=51: centre cell (99.5, 49.5), i.e. input
         // pixel (2·99.5 + 0.5, 2·49.5 + 0.5) = (199.5, 99.5).
@@ -57,6 +59,7 @@ impl Detector for Synthetic {
             out_height: oh,
             classes,
             spacer_prob: prob,
+            conductor_prob: wire,
             tiles_run: 1,
             tiles_skipped: 0,
         })

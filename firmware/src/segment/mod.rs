@@ -7,7 +7,7 @@
 //! - [`runtime`]: [`Segmenter`] loads the model, keeps one optimized tract plan per tile size,
 //!   normalises the input exactly as training did (`rgb / 255`, NCHW float32) and runs tiles;
 //! - [`synth`]: a deterministic synthetic frame for benchmarks and smoke tests;
-//! - [`decode`]: logits → argmax class and spacer probability, written into the
+//! - [`decode`]: logits → argmax class, spacer and conductor probabilities, written into the
 //!   [`SegmentationOutput`] (contract 5).
 //!
 //! The network (`models/README.md`) outputs logits `[1, 3, H/2, W/2]` (background, conductor,
@@ -54,6 +54,9 @@ pub struct SegmentationOutput {
     pub classes: Vec<u8>,
     /// Row-major `P(spacer) * 255`, rounded.
     pub spacer_prob: Vec<u8>,
+    /// Row-major `P(conductor) * 255`, rounded: where a conductor's centre lies across its width
+    /// ([`crate::conductors`]).
+    pub conductor_prob: Vec<u8>,
     /// Tiles the network ran on.
     pub tiles_run: u32,
     /// Tiles skipped for lack of conductor evidence (their cells are background, probability 0).
@@ -77,6 +80,16 @@ impl SegmentationOutput {
             return None;
         }
         self.spacer_prob
+            .get(row as usize * self.out_width as usize + col as usize)
+            .copied()
+    }
+
+    /// Conductor probability (0–255) of output cell (col, row), `None` outside.
+    pub fn conductor_prob_at(&self, col: u32, row: u32) -> Option<u8> {
+        if col >= self.out_width || row >= self.out_height {
+            return None;
+        }
+        self.conductor_prob
             .get(row as usize * self.out_width as usize + col as usize)
             .copied()
     }

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use tract_onnx::prelude::*;
 
 use super::config::SegmenterConfig;
-use super::decode::write_tile;
+use super::decode::{CellBuffers, write_tile};
 use super::evidence::{EvidenceGates, has_conductor_evidence};
 use super::tiling::{Tile, TileGrid};
 use super::{NUM_CLASSES, SegmentError, SegmentationOutput};
@@ -248,7 +248,7 @@ impl Segmenter {
             })
             .collect();
         let n_cells = grid.out_width as usize * grid.out_height as usize;
-        let buffers = Mutex::new((vec![0u8; n_cells], vec![0u8; n_cells]));
+        let buffers = Mutex::new((vec![0u8; n_cells], vec![0u8; n_cells], vec![0u8; n_cells]));
         let next = AtomicUsize::new(0);
         let worker = || -> Result<(), SegmentError> {
             let mut state = tile_plan
@@ -278,7 +278,7 @@ impl Segmenter {
                     reason: "non-contiguous output".into(),
                 })?;
                 let mut guard = buffers.lock().map_err(|_| SegmentError::WorkerPanicked)?;
-                let (classes, probs) = &mut *guard;
+                let (classes, spacer_prob, conductor_prob) = &mut *guard;
                 write_tile(
                     logits,
                     tile_plan.out_w_cells,
@@ -286,8 +286,11 @@ impl Segmenter {
                     tile,
                     self.stride,
                     grid.out_width as usize,
-                    classes,
-                    probs,
+                    &mut CellBuffers {
+                        classes,
+                        spacer_prob,
+                        conductor_prob,
+                    },
                 );
             }
         };
@@ -303,7 +306,7 @@ impl Segmenter {
                 Ok(())
             })?;
         }
-        let (classes, spacer_prob) = buffers
+        let (classes, spacer_prob, conductor_prob) = buffers
             .into_inner()
             .map_err(|_| SegmentError::WorkerPanicked)?;
         Ok(SegmentationOutput {
@@ -314,6 +317,7 @@ impl Segmenter {
             out_height: grid.out_height,
             classes,
             spacer_prob,
+            conductor_prob,
             tiles_run: to_run.len() as u32,
             tiles_skipped: (grid.tiles.len() - to_run.len()) as u32,
         })
@@ -492,6 +496,7 @@ mod tests {
             let b = float.segment_frame(&f).unwrap();
             assert_eq!(a.classes, b.classes, "{name}");
             assert_eq!(a.spacer_prob, b.spacer_prob, "{name}");
+            assert_eq!(a.conductor_prob, b.conductor_prob, "{name}");
             let small = RgbFrame::new(200, 150, f.data[..200 * 150 * 3].to_vec()).unwrap();
             let a = cut.segment_frame(&small).unwrap();
             let b = float.segment_frame(&small).unwrap();

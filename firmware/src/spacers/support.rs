@@ -67,6 +67,7 @@ mod tests {
             out_width: w,
             out_height: h,
             spacer_prob: vec![0; classes.len()],
+            conductor_prob: vec![0; classes.len()],
             classes,
             tiles_run: 1,
             tiles_skipped: 0,
