@@ -102,6 +102,12 @@ def observability(span_m, sag_m, lateral_m, args, per_keyframe: bool, curves: bo
             idx = np.nonzero(inside)[0]
             t = np.gradient(uv[idx], axis=0)
             t /= np.linalg.norm(t, axis=1, keepdims=True)
+            if args.per_keyframe:
+                # N samples on evenly spaced image rows, as the onboard's row scans give them
+                rows = uv[idx, 1]
+                pick = np.unique([np.argmin(np.abs(rows - r))
+                                  for r in np.linspace(rows.min(), rows.max(), args.per_keyframe)])
+                idx, t = idx[pick], t[pick]
             normal = np.stack([-t[:, 1], t[:, 0]], 1)
 
             def perp(points, rot):
@@ -162,6 +168,9 @@ def main() -> None:
     ap.add_argument("--lead-m", type=float, default=40.0)
     ap.add_argument("--sample-step-m", type=float, default=2.0)
     ap.add_argument("--sigma-px", type=float, default=0.5, help="perpendicular σ of one curve sample")
+    ap.add_argument("--per-keyframe", type=int, default=0, metavar="N",
+                    help="N curve samples per keyframe on evenly spaced image rows instead of one every "
+                         "--sample-step-m of line (use a fine --sample-step-m with it)")
     ap.add_argument("--spacers", type=int, default=8, help="spacers in the span")
     ap.add_argument("--spacer-sigma-px", type=float, default=1.0, help="a spacer centre's σ per axis")
     ap.add_argument("--bias-deg", type=float, default=0.05, help="attitude prior σ per axis")
@@ -170,8 +179,10 @@ def main() -> None:
                     default=[0.0, 1.5, 5.0, 10.0, 20.0])
     args = ap.parse_args()
 
+    where = (f"{args.per_keyframe} per keyframe on evenly spaced rows" if args.per_keyframe
+             else f"every {args.sample_step_m} m")
     print(f"span {args.span_m:.0f} m, sag {args.sag_m:.1f} m (±0.5 % = {0.005 * args.sag_m:.3f} m), "
-          f"curve samples σ {args.sigma_px} px every {args.sample_step_m} m, attitude prior "
+          f"curve samples σ {args.sigma_px} px {where}, attitude prior "
           f"{args.bias_deg}° per axis, ledger {args.ledger_sigma_m} m; one outbound pass")
     print("| lateral offset | observed | σ(D), exact attitude | σ(D), one attitude error per pass | "
           "σ(D), one per keyframe | pitch 0.05°, px ⊥ curve | 1 % sag, px ⊥ curve |")
