@@ -164,19 +164,7 @@ mod tests {
     const STRIDE: u32 = 2;
 
     fn blank(w: u32, h: u32) -> SegmentationOutput {
-        let n = (w * h) as usize;
-        SegmentationOutput {
-            width_px: w * STRIDE,
-            height_px: h * STRIDE,
-            stride: STRIDE,
-            out_width: w,
-            out_height: h,
-            classes: vec![CLASS_BACKGROUND; n],
-            spacer_prob: vec![0; n],
-            conductor_prob: vec![0; n],
-            tiles_run: 1,
-            tiles_skipped: 0,
-        }
+        SegmentationOutput::empty(w, h, STRIDE)
     }
 
     /// Paints a straight conductor through input pixel (x0, y0) with direction (dx, dy), its P(conductor)

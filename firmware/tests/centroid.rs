@@ -8,18 +8,7 @@ use sagscope_firmware::spacers::{CentroidWeighting, ExtractConfig, SpacerExtract
 const STRIDE: u32 = 2;
 
 fn empty(w: u32, h: u32) -> SegmentationOutput {
-    SegmentationOutput {
-        width_px: w * STRIDE,
-        height_px: h * STRIDE,
-        stride: STRIDE,
-        out_width: w,
-        out_height: h,
-        classes: vec![0; (w * h) as usize],
-        spacer_prob: vec![0; (w * h) as usize],
-        conductor_prob: vec![0; (w * h) as usize],
-        tiles_run: 1,
-        tiles_skipped: 0,
-    }
+    SegmentationOutput::empty(w, h, STRIDE)
 }
 
 /// Paint a disc (centre and radius in input pixels) with 4×4 supersampled coverage per cell.

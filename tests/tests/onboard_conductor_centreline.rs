@@ -217,11 +217,11 @@ fn conductor_centreline_samples_on_rendered_sim_frames() {
 }
 
 // Bounds from what the committed models measured here (the printout, session 20: 40 windows of the
-// paper scenario, 10 spans × 2 stations × 2 seeds): fp32 64.2 samples per window, median 0.68 px, robust σ
-// 0.90 px, 76.4 % within 1 px, 14.4 % beyond 3 px, mean column offset +0.07 px; int8 62.0, 0.68 px, 0.91 px,
-// 77.1 %, 13.3 %, +0.08 px. The far ones
-// are on roof and field edges, tower members and road markings (conductor-like lines the net marks), which
-// the ground would gate against the projected curves. Asserted with some room.
+// paper scenario, 10 spans × 2 stations × 2 seeds): fp32 64.2 samples per window, median 0.68 px,
+// robust σ 0.90 px, 76.4 % within 1 px, 14.4 % beyond 3 px, mean column offset +0.07 px; int8 62.0,
+// 0.68 px, 0.91 px, 77.1 %, 13.3 %, +0.08 px. The far ones are on roof and field edges, tower members
+// and road markings (conductor-like lines the net marks), which the ground would gate against the
+// projected curves. Asserted with some room.
 const SAMPLES_PER_WINDOW_MIN: f64 = 40.0;
 const MEDIAN_MAX_PX: f64 = 0.9;
 const SIGMA_MAX_PX: f64 = 1.2;

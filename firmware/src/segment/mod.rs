@@ -64,6 +64,24 @@ pub struct SegmentationOutput {
 }
 
 impl SegmentationOutput {
+    /// An all-background segmentation of `out_width × out_height` cells at `stride` (one tile run): what a
+    /// frame without anything looks like, and the canvas tests paint on.
+    pub fn empty(out_width: u32, out_height: u32, stride: u32) -> Self {
+        let n = out_width as usize * out_height as usize;
+        Self {
+            width_px: out_width * stride,
+            height_px: out_height * stride,
+            stride,
+            out_width,
+            out_height,
+            classes: vec![CLASS_BACKGROUND; n],
+            spacer_prob: vec![0; n],
+            conductor_prob: vec![0; n],
+            tiles_run: 1,
+            tiles_skipped: 0,
+        }
+    }
+
     /// Class of output cell (col, row), `None` outside.
     pub fn class_at(&self, col: u32, row: u32) -> Option<u8> {
         if col >= self.out_width || row >= self.out_height {

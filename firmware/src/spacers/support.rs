@@ -61,16 +61,8 @@ mod tests {
 
     fn seg_with(classes: Vec<u8>, w: u32, h: u32, stride: u32) -> SegmentationOutput {
         SegmentationOutput {
-            width_px: w * stride,
-            height_px: h * stride,
-            stride,
-            out_width: w,
-            out_height: h,
-            spacer_prob: vec![0; classes.len()],
-            conductor_prob: vec![0; classes.len()],
             classes,
-            tiles_run: 1,
-            tiles_skipped: 0,
+            ..SegmentationOutput::empty(w, h, stride)
         }
     }
 
