@@ -268,3 +268,43 @@ fn newer_schema_is_refused() {
         other => panic!("expected SchemaTooNew, got {other:?}"),
     }
 }
+
+#[test]
+fn conductor_samples_are_stored_as_received() {
+    use sagscope_companion::ingest::decode::decode_message;
+    use sagscope_protocol::envelope;
+    use sagscope_protocol::packets::{ConductorSamples, CurveSample, Packet};
+
+    let samples = [
+        CurveSample::from_domain(&nalgebra::Vector2::new(1000.25, 40.5), false, 1.5).unwrap(),
+        CurveSample::from_domain(&nalgebra::Vector2::new(8.5, 2000.0625), true, 0.75).unwrap(),
+    ];
+    let sent = Packet::Conductors(ConductorSamples::new(12, &samples).0);
+    let mut buf = [0u8; 1024];
+    let payload = envelope::encode(&sent, &mut buf).unwrap().to_vec();
+    let (_, content) = decode_message(&payload).unwrap();
+    assert_eq!(content, PacketContent::Conductors);
+    assert_eq!(content.kind(), "conductors");
+
+    let mut store = Store::open_in_memory().unwrap();
+    let batch = vec![
+        packet(VEHICLE_A, 0, PacketContent::Header(header(1))),
+        packet(VEHICLE_A, 1, PacketContent::Keyframe(keyframe(7, 12, 1))),
+        IncomingPacket {
+            payload: payload.clone(),
+            ..packet(VEHICLE_A, 2, content)
+        },
+    ];
+    assert_eq!(
+        store.commit_batch(&batch).unwrap().inserted,
+        vec![true, true, true]
+    );
+    let stored = store.packets().unwrap();
+    let back = stored.iter().find(|p| p.seq == 2).unwrap();
+    assert!(back.reliable);
+    assert_eq!(back.payload, payload);
+    assert_eq!(envelope::decode(&back.payload).unwrap(), sent);
+    // The keyframe's own records are untouched by its samples.
+    let s = store.sessions().unwrap()[0].id;
+    assert_eq!(store.counts(s).unwrap().keyframes, 1);
+}

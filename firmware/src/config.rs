@@ -29,6 +29,7 @@
 //! max_datagrams_per_s = 200.0
 //! ```
 
+use crate::conductors::CentrelineConfig;
 use crate::keyframe::KeyframeConfig;
 use crate::segment::SegmenterConfig;
 use crate::spacers::{CentroidWeighting, ExtractConfig, MergeConfig, SplitConfig, SymmetryConfig};
@@ -332,6 +333,26 @@ impl Default for UplinkSection {
     }
 }
 
+/// `[conductors]`: the conductors' centreline samples sent after each keyframe (`conductors`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConductorsSection {
+    /// Most samples a keyframe sends, spread evenly over what the scans found (0: none sent, the
+    /// default while the ground does not use them; at most `MAX_CURVE_SAMPLES`).
+    pub max_samples: usize,
+    /// Every this many output cells a row and a column are scanned.
+    pub scan_step_cells: u32,
+}
+
+impl Default for ConductorsSection {
+    fn default() -> Self {
+        Self {
+            max_samples: 0,
+            scan_step_cells: CentrelineConfig::default().scan_step_cells,
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Clone, Debug, Default, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
@@ -344,6 +365,7 @@ pub struct OnboardConfig {
     pub spacers: SpacersSection,
     pub segmenter: SegmenterSection,
     pub uplink: UplinkSection,
+    pub conductors: ConductorsSection,
 }
 
 fn deg(rpy: [f64; 3]) -> UnitQuaternion<f64> {
@@ -378,6 +400,16 @@ impl OnboardConfig {
         }
         if !(self.keyframe.baseline_m.is_finite() && self.keyframe.baseline_m >= 0.0) {
             return Err(invalid("keyframe.baseline_m", "must be ≥ 0"));
+        }
+        let c = &self.conductors;
+        if c.max_samples > sagscope_protocol::packets::MAX_CURVE_SAMPLES {
+            return Err(invalid(
+                "conductors.max_samples",
+                "at most MAX_CURVE_SAMPLES (96)",
+            ));
+        }
+        if c.scan_step_cells == 0 {
+            return Err(invalid("conductors.scan_step_cells", "must be ≥ 1"));
         }
         let s = &self.spacers;
         if !(s.filter_radius_px.is_finite() && s.filter_radius_px >= 0.0) {
@@ -511,6 +543,14 @@ impl OnboardConfig {
                 ..MergeConfig::default()
             },
             ..ExtractConfig::default()
+        }
+    }
+
+    /// The conductor centreline scan's settings.
+    pub fn centreline_config(&self) -> CentrelineConfig {
+        CentrelineConfig {
+            scan_step_cells: self.conductors.scan_step_cells,
+            ..CentrelineConfig::default()
         }
     }
 

@@ -13,6 +13,7 @@
 //! at debug or warn level). The loop ends when the source ends (then the uplink drains for at
 //! most `drain_timeout_ms`) or when `shutdown` is set.
 
+use crate::conductors::{CurveSample as CurveSampleFound, ScanAxis, centreline_samples};
 use crate::config::OnboardConfig;
 use crate::detector::Detector;
 use crate::frame::CapturedFrame;
@@ -25,8 +26,9 @@ use crate::telemetry::{CameraPose, PoseUnavailable, SharedTelemetry};
 use crate::uplink::{DatagramLink, SpoolError, SpoolStats, Uplink, UplinkStats};
 use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
 use sagscope_protocol::packets::{
-    DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, Detection, Keyframe, MAX_DETECTIONS,
-    Packet, Pose, STATUS_FLAG_SPOOLING, STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status,
+    ConductorSamples, CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT,
+    Detection, Keyframe, MAX_DETECTIONS, Packet, Pose, STATUS_FLAG_SPOOLING,
+    STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status,
 };
 use sagscope_protocol::quantize::wire_string;
 use sagscope_protocol::reliability::SenderStats;
@@ -89,6 +91,8 @@ pub struct Counters {
     pub detections_refined: AtomicU64,
     /// Detections flagged in the border.
     pub detections_border: AtomicU64,
+    /// Conductor centreline samples sent (`[conductors] max_samples`).
+    pub curve_samples: AtomicU64,
     /// Tiles the segmenter ran / skipped.
     pub tiles_run: AtomicU64,
     /// Tiles skipped for lack of conductor evidence.
@@ -164,6 +168,7 @@ pub struct CountersSnapshot {
     pub detections_unsupported: u64,
     pub detections_refined: u64,
     pub detections_border: u64,
+    pub curve_samples: u64,
     pub tiles_run: u64,
     pub tiles_skipped: u64,
     pub detect_ns: u64,
@@ -197,6 +202,7 @@ impl Counters {
             detections_unsupported: get(&self.detections_unsupported),
             detections_refined: get(&self.detections_refined),
             detections_border: get(&self.detections_border),
+            curve_samples: get(&self.curve_samples),
             tiles_run: get(&self.tiles_run),
             tiles_skipped: get(&self.tiles_skipped),
             detect_ns: get(&self.detect_ns),
@@ -624,6 +630,22 @@ impl MainLoop<'_> {
         {
             tracing::warn!("uplink thread gone");
         }
+        let max_samples = self.config.conductors.max_samples;
+        if max_samples > 0 {
+            let found = centreline_samples(&seg, &self.config.centreline_config());
+            let wire = wire_curve_samples(&found, max_samples);
+            if !wire.is_empty() {
+                let (packet, _) = ConductorSamples::new(frame_seq, &wire);
+                add(&c.curve_samples, packet.samples.len() as u64);
+                if self
+                    .up_tx
+                    .send(ToUplink::Reliable(Box::new(Packet::Conductors(packet))))
+                    .is_err()
+                {
+                    tracing::warn!("uplink thread gone");
+                }
+            }
+        }
         self.session.next_frame_seq = frame_seq.saturating_add(1);
         self.persist();
         add(&c.keyframe_ns, started.elapsed().as_nanos() as u64);
@@ -634,6 +656,27 @@ impl MainLoop<'_> {
             "keyframe queued"
         );
     }
+}
+
+/// At most `max` of a frame's conductor centreline samples on the wire, spread evenly over them (every
+/// k-th in scan order, so every part of the frame keeps some); out-of-range ones are skipped.
+pub fn wire_curve_samples(samples: &[CurveSampleFound], max: usize) -> Vec<CurveSample> {
+    if max == 0 || samples.is_empty() {
+        return Vec::new();
+    }
+    let n = samples.len();
+    let keep = n.min(max);
+    (0..keep)
+        .map(|i| &samples[i * n / keep])
+        .filter_map(|s| {
+            CurveSample::from_domain(
+                &nalgebra::Vector2::new(s.x_px, s.y_px),
+                s.axis == ScanAxis::Column,
+                s.weight,
+            )
+            .ok()
+        })
+        .collect()
 }
 
 /// The wire detections of one keyframe: the [`MAX_DETECTIONS`] best-scored spacers (the

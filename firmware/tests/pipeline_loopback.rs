@@ -1,7 +1,8 @@
 //! The whole pipeline (`pipeline::run`) against in-process telemetry of an analytic trajectory,
 //! a synthetic detector and a test ground receiver (the protocol's `Receiver`) over an
 //! in-memory datagram link: every keyframe arrives exactly once, with the pose of the analytic
-//! trajectory at its capture time and the detector's centroid.
+//! trajectory at its capture time and the detector's centroid, and after each its conductor centreline
+//! samples.
 
 use mavlink::dialects::common::{
     ATTITUDE_QUATERNION_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA, GLOBAL_POSITION_INT_DATA,
@@ -152,6 +153,7 @@ fn keyframes_arrive_once_with_analytic_poses() {
     config.uplink.drain_timeout_ms = 8000;
     config.uplink.rto_ms = 300;
     config.uplink.session_id = Some(77);
+    config.conductors.max_samples = 16;
 
     let telemetry = SharedTelemetry::new(config.buffer_config());
     feed_telemetry(&telemetry, 12.0);
@@ -239,7 +241,7 @@ fn keyframes_arrive_once_with_analytic_poses() {
         &gimbal(),
         &UnitQuaternion::identity(),
     );
-    for k in keyframes {
+    for k in &keyframes {
         let pose = k.pose.expect("posed");
         let t_s = k.capture_time_us as f64 * 1e-6;
         // Origin = first good fix = vehicle at the first frame.
@@ -254,5 +256,27 @@ fn keyframes_arrive_once_with_analytic_poses() {
         let c = k.detections[0].centroid_px();
         assert!((c - Vector2::new(199.5, 99.5)).norm() < 0.1, "{c:?}");
         assert!(k.detections[0].has_conductor_support());
+    }
+    // The painted conductor (cell row 56, i.e. input row 2 · 56 + 0.5) crosses the 24 scanned columns
+    // (cells 4, 12, …, 188); 16 of them go with each keyframe.
+    let curves: Vec<_> = packets
+        .iter()
+        .filter_map(|p| match p {
+            Packet::Conductors(c) => Some(c),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(curves.len() as u64, kf, "one sample packet per keyframe");
+    assert_eq!(report.counters.curve_samples, 16 * kf);
+    for (c, k) in curves.iter().zip(&keyframes) {
+        assert_eq!(c.frame_seq, k.frame_seq);
+        assert_eq!(c.samples.len(), 16);
+        for s in &c.samples {
+            assert!(s.is_column());
+            let p = s.position_px();
+            assert!((p.y - 112.5).abs() < 0.07, "{p:?}");
+            assert!((p.x - 8.5).rem_euclid(16.0) < 1e-9, "{p:?}");
+            assert!((s.weight() - 179.0 / 255.0).abs() < 1.0 / 32.0);
+        }
     }
 }

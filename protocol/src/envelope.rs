@@ -146,7 +146,8 @@ pub fn validate(packet: &Packet) -> Result<(), InvalidPacket> {
         Packet::Keyframe(keyframe) => validate_keyframe(keyframe),
         Packet::Ack(ack) => validate_ranges(&ack.received),
         Packet::Nack(nack) => validate_ranges(&nack.missing),
-        Packet::Status(_) | Packet::Sync(_) => Ok(()),
+        // Every u16 position and every weight/flag byte is a valid curve sample.
+        Packet::Status(_) | Packet::Sync(_) | Packet::Conductors(_) => Ok(()),
     }
 }
 

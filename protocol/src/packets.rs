@@ -13,6 +13,7 @@
 //! | --- | --- | --- | --- |
 //! | [`SessionHeader`] | air → ground | yes, re-sent periodically | survey origin, camera model, model id |
 //! | [`Keyframe`] | air → ground | yes | pose + spacer detections of one frame |
+//! | [`ConductorSamples`] | air → ground | yes | where the conductors cross a keyframe's scan lines |
 //! | [`Status`] | air → ground | no | onboard health |
 //! | [`Sync`] | air → ground | no | sender's window, lets a restarted ground resynchronise |
 //! | [`Ack`] / [`Nack`] | ground → air | no | selective-repeat feedback |
@@ -23,6 +24,9 @@ use serde::{Deserialize, Serialize};
 /// Most spacer detections one [`Keyframe`] can carry. Eight fit a single TUNNEL payload;
 /// more are fragmented (see [`crate::fragment`]).
 pub const MAX_DETECTIONS: usize = 32;
+/// Most conductor centreline samples one [`ConductorSamples`] packet carries (5 bytes each: 96 fill five
+/// datagrams).
+pub const MAX_CURVE_SAMPLES: usize = 96;
 /// Most sequence ranges in one [`Ack`] or [`Nack`].
 pub const MAX_RANGES: usize = 8;
 /// Longest model version string in a [`SessionHeader`], bytes of UTF-8.
@@ -34,6 +38,15 @@ pub const DETECTION_FLAG_BORDER: u8 = 1 << 0;
 pub const DETECTION_FLAG_CONDUCTOR_SUPPORT: u8 = 1 << 1;
 /// All detection flag bits defined in this protocol version; other bits must be zero.
 pub const DETECTION_FLAGS_KNOWN: u8 = DETECTION_FLAG_BORDER | DETECTION_FLAG_CONDUCTOR_SUPPORT;
+
+/// Curve sample bit: found on a column scan (`u` is the column's centre and `v` was measured); clear: on a
+/// row scan (`v` is the row's centre, `u` measured).
+pub const CURVE_SAMPLE_COLUMN: u8 = 1 << 7;
+/// Curve sample bits holding the weight: the sum of `P(conductor) − floor` over the crossing, in cells,
+/// × [`CURVE_WEIGHT_STEPS_PER_CELL`], saturating at 127.
+pub const CURVE_SAMPLE_WEIGHT_MASK: u8 = 0x7f;
+/// Weight steps per cell in [`CURVE_SAMPLE_WEIGHT_MASK`].
+pub const CURVE_WEIGHT_STEPS_PER_CELL: f64 = 32.0;
 
 /// Status flag: the onboard pipeline has a valid pose source (telemetry is arriving).
 pub const STATUS_FLAG_TELEMETRY_OK: u8 = 1 << 0;
@@ -57,6 +70,8 @@ pub enum Packet {
     Status(Status),
     /// Variant tag 5.
     Sync(Sync),
+    /// Variant tag 6.
+    Conductors(ConductorSamples),
 }
 
 impl Packet {
@@ -69,12 +84,16 @@ impl Packet {
             Packet::Nack(_) => "nack",
             Packet::Status(_) => "status",
             Packet::Sync(_) => "sync",
+            Packet::Conductors(_) => "conductors",
         }
     }
 
     /// Whether this packet type travels on the reliable (acknowledged) channel.
     pub fn is_reliable(&self) -> bool {
-        matches!(self, Packet::SessionHeader(_) | Packet::Keyframe(_))
+        matches!(
+            self,
+            Packet::SessionHeader(_) | Packet::Keyframe(_) | Packet::Conductors(_)
+        )
     }
 }
 
@@ -188,6 +207,30 @@ pub struct Keyframe {
     pub pose: Option<Pose>,
     /// Spacer detections, at most [`MAX_DETECTIONS`].
     pub detections: Vec<Detection, MAX_DETECTIONS>,
+}
+
+/// Where a conductor crosses one scan line of a keyframe's segmentation, in observed (distorted) pixels.
+/// A curve has no position along itself: the ground uses a sample's distance from a projected conductor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CurveSample {
+    /// Column, 1/16 pixel (pixel origin = centre of top-left pixel, as [`Detection`]); 2 fixed bytes.
+    #[serde(with = "fixed_u16")]
+    pub u_16th_px: u16,
+    /// Row, 1/16 pixel; 2 fixed bytes.
+    #[serde(with = "fixed_u16")]
+    pub v_16th_px: u16,
+    /// [`CURVE_SAMPLE_COLUMN`] and the weight ([`CURVE_SAMPLE_WEIGHT_MASK`]).
+    pub weight_flags: u8,
+}
+
+/// The conductors' centreline samples of one keyframe, sent after it on the reliable channel: the
+/// observations of the conductors as image curves (`sagscope_firmware::conductors`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConductorSamples {
+    /// The [`Keyframe::frame_seq`] they belong to (its pose is theirs).
+    pub frame_seq: u32,
+    /// Samples, at most [`MAX_CURVE_SAMPLES`].
+    pub samples: Vec<CurveSample, MAX_CURVE_SAMPLES>,
 }
 
 /// Inclusive range of reliable-channel sequence numbers `first..=last`.

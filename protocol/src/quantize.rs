@@ -13,8 +13,9 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
 
 use crate::envelope::check_quat_i16;
 use crate::packets::{
-    DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, DETECTION_FLAGS_KNOWN, Detection,
-    Keyframe, MAX_DETECTIONS, Pose,
+    CURVE_SAMPLE_COLUMN, CURVE_SAMPLE_WEIGHT_MASK, CURVE_WEIGHT_STEPS_PER_CELL, ConductorSamples,
+    CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, DETECTION_FLAGS_KNOWN,
+    Detection, Keyframe, MAX_CURVE_SAMPLES, MAX_DETECTIONS, Pose,
 };
 
 /// A domain value that cannot be put on the wire (or a wire value that has no domain meaning).
@@ -302,6 +303,75 @@ impl Keyframe {
             pose,
             detections,
         })
+    }
+}
+
+impl CurveSample {
+    /// Quantize a sample: position in observed pixels, whether a column scan found it, its weight in
+    /// cells (saturates at 127 / [`CURVE_WEIGHT_STEPS_PER_CELL`]; negative or NaN is refused, +∞ saturates).
+    pub fn from_domain(
+        position_px: &Vector2<f64>,
+        column: bool,
+        weight: f64,
+    ) -> Result<Self, ValueError> {
+        let max = Detection::MAX_CENTROID_PX;
+        let max_weight = f64::from(CURVE_SAMPLE_WEIGHT_MASK) / CURVE_WEIGHT_STEPS_PER_CELL;
+        if weight.is_nan() {
+            return Err(ValueError::NotFinite {
+                field: "curve_weight",
+            });
+        }
+        let w = quantize(
+            "curve_weight",
+            weight.min(max_weight),
+            CURVE_WEIGHT_STEPS_PER_CELL,
+            0.0,
+            max_weight,
+        )? as u8;
+        Ok(CurveSample {
+            u_16th_px: quantize("curve_u_px", position_px.x, CENTROID_STEPS_PER_PX, 0.0, max)?
+                as u16,
+            v_16th_px: quantize("curve_v_px", position_px.y, CENTROID_STEPS_PER_PX, 0.0, max)?
+                as u16,
+            weight_flags: w | if column { CURVE_SAMPLE_COLUMN } else { 0 },
+        })
+    }
+
+    /// Position in observed (distorted) pixel coordinates.
+    pub fn position_px(&self) -> Vector2<f64> {
+        Vector2::new(
+            f64::from(self.u_16th_px) / CENTROID_STEPS_PER_PX,
+            f64::from(self.v_16th_px) / CENTROID_STEPS_PER_PX,
+        )
+    }
+
+    /// Found on a column scan (`u` fixed, `v` measured).
+    pub fn is_column(&self) -> bool {
+        self.weight_flags & CURVE_SAMPLE_COLUMN != 0
+    }
+
+    /// Weight, cells.
+    pub fn weight(&self) -> f64 {
+        f64::from(self.weight_flags & CURVE_SAMPLE_WEIGHT_MASK) / CURVE_WEIGHT_STEPS_PER_CELL
+    }
+}
+
+impl ConductorSamples {
+    /// The first [`MAX_CURVE_SAMPLES`] of `samples` for keyframe `frame_seq`, and how many did not fit.
+    pub fn new(frame_seq: u32, samples: &[CurveSample]) -> (Self, usize) {
+        let kept = samples.len().min(MAX_CURVE_SAMPLES);
+        let mut out = Vec::new();
+        for s in &samples[..kept] {
+            // `kept` ≤ the capacity, so this cannot fail.
+            let _ = out.push(*s);
+        }
+        (
+            ConductorSamples {
+                frame_seq,
+                samples: out,
+            },
+            samples.len() - kept,
+        )
     }
 }
 

@@ -235,6 +235,55 @@ fn sync() {
     check(&packet, &[PROTOCOL_VERSION, 0x05, 0x07, 0x0a, 0xac, 0x02]);
 }
 
+#[test]
+fn conductor_samples() {
+    let packet = Packet::Conductors(ConductorSamples {
+        frame_seq: 300,
+        samples: heapless::Vec::from_slice(&[
+            CurveSample {
+                u_16th_px: 1000 * 16 + 5, // 1000.3125 px
+                v_16th_px: 500 * 16 + 8,  // 500.5 px
+                weight_flags: 40,         // a row scan, weight 40 / 32 = 1.25 cells
+            },
+            CurveSample {
+                u_16th_px: 16 * 16 + 8,
+                v_16th_px: 2000 * 16 + 1,
+                weight_flags: CURVE_SAMPLE_COLUMN | 127, // a column scan, weight saturated
+            },
+        ])
+        .unwrap(),
+    });
+    let expected = cat(&[
+        &[PROTOCOL_VERSION],
+        &[0x06],       // Packet::Conductors
+        &[0xac, 0x02], // frame_seq 300, varint
+        &[0x02],       // 2 samples
+        &[0x85, 0x3e], // u = 16005, u16 LE (fixed)
+        &[0x48, 0x1f], // v = 8008
+        &[0x28],       // weight 40, row scan
+        &[0x08, 0x01], // u = 264
+        &[0x01, 0x7d], // v = 32001
+        &[0xff],       // column scan, weight 127
+    ]);
+    check(&packet, &expected);
+    // 96 samples (the most) with the largest frame_seq: one envelope, five datagrams.
+    let full = Packet::Conductors(ConductorSamples {
+        frame_seq: u32::MAX,
+        samples: heapless::Vec::from_slice(
+            &[CurveSample {
+                u_16th_px: u16::MAX,
+                v_16th_px: u16::MAX,
+                weight_flags: 0xff,
+            }; MAX_CURVE_SAMPLES],
+        )
+        .unwrap(),
+    });
+    let bytes = encoded(&full);
+    assert_eq!(bytes.len(), 1 + 1 + 5 + 1 + 5 * MAX_CURVE_SAMPLES);
+    assert_eq!(fragment::fragment_count(bytes.len()), 5);
+    assert!(full.is_reliable());
+}
+
 pub fn sample_session_header() -> SessionHeader {
     SessionHeader {
         session_id: 42,

@@ -64,6 +64,24 @@ fn arb_keyframe() -> impl Strategy<Value = Keyframe> {
         .prop_map(|(seq, t, pose, dets)| Keyframe::new(seq, t, pose, &dets).unwrap())
 }
 
+fn arb_conductor_samples() -> impl Strategy<Value = ConductorSamples> {
+    (
+        any::<u32>(),
+        proptest::collection::vec(any::<(u16, u16, u8)>(), 0..=MAX_CURVE_SAMPLES),
+    )
+        .prop_map(|(frame_seq, s)| {
+            let samples: Vec<CurveSample> = s
+                .into_iter()
+                .map(|(u, v, w)| CurveSample {
+                    u_16th_px: u,
+                    v_16th_px: v,
+                    weight_flags: w,
+                })
+                .collect();
+            ConductorSamples::new(frame_seq, &samples).0
+        })
+}
+
 fn arb_ranges() -> impl Strategy<Value = heapless::Vec<SeqRange, MAX_RANGES>> {
     proptest::collection::vec((any::<u32>(), 0u32..1000), 0..=MAX_RANGES).prop_map(|ranges| {
         ranges
@@ -79,6 +97,7 @@ fn arb_ranges() -> impl Strategy<Value = heapless::Vec<SeqRange, MAX_RANGES>> {
 fn arb_packet() -> impl Strategy<Value = Packet> {
     prop_oneof![
         arb_keyframe().prop_map(Packet::Keyframe),
+        arb_conductor_samples().prop_map(Packet::Conductors),
         (any::<u16>(), any::<u32>(), arb_ranges()).prop_map(|(epoch, next_expected, received)| {
             Packet::Ack(Ack {
                 epoch,
@@ -244,6 +263,20 @@ fn conversions_reject_bad_values() {
         })
     );
     assert!(wire_string::<4>("too long").is_err());
+
+    assert!(CurveSample::from_domain(&Vector2::new(f64::NAN, 1.0), false, 1.0).is_err());
+    assert!(CurveSample::from_domain(&Vector2::new(1.0, 4096.5), false, 1.0).is_err());
+    assert!(CurveSample::from_domain(&Vector2::new(1.0, 1.0), false, f64::NAN).is_err());
+    assert!(CurveSample::from_domain(&Vector2::new(1.0, 1.0), false, -0.1).is_err());
+    let s = CurveSample::from_domain(&Vector2::new(1000.3, 20.5), true, 100.0).unwrap();
+    assert!(s.is_column());
+    assert_eq!(s.weight(), 127.0 / 32.0, "the weight saturates");
+    assert!((s.position_px() - Vector2::new(1000.3, 20.5)).norm() <= 1.0 / 32.0);
+    let row = CurveSample::from_domain(&Vector2::new(3.0, 4.0), false, 1.25).unwrap();
+    assert!(!row.is_column());
+    assert_eq!(row.weight(), 1.25);
+    let (packet, left_out) = ConductorSamples::new(7, &[row; MAX_CURVE_SAMPLES + 3]);
+    assert_eq!((packet.samples.len(), left_out), (MAX_CURVE_SAMPLES, 3));
 }
 
 #[test]

@@ -336,6 +336,7 @@ fn random_scenario(rng: &mut ChaCha8Rng, seed: u64, covers: &[Cover]) -> Scenari
         sensors: SensorSpec::default(),
         camera: CameraSpec::default(),
         link: Default::default(),
+        onboard: Default::default(),
     }
 }
 

@@ -75,6 +75,18 @@ pub struct Scenario {
     /// Radio link impairment between onboard and ground.
     #[serde(default)]
     pub link: LinkImpairment,
+    /// Settings of the onboard program the survey runs beyond what the scenario implies.
+    #[serde(default)]
+    pub onboard: OnboardSpec,
+}
+
+/// `[onboard]`: what the survey's onboard program does beyond the scenario's camera and sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnboardSpec {
+    /// Conductor centreline samples sent after each keyframe (the onboard's `[conductors] max_samples`;
+    /// 0, the default: none).
+    pub conductor_samples: usize,
 }
 
 /// WGS84 origin of the local ENU frame.

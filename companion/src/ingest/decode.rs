@@ -39,6 +39,7 @@ pub fn content_of(packet: &Packet) -> Result<PacketContent, ConvertError> {
         Packet::SessionHeader(h) => PacketContent::Header(header(h)?),
         Packet::Keyframe(k) => PacketContent::Keyframe(keyframe(k, 0)?),
         Packet::Status(s) => PacketContent::Status(status(s)),
+        Packet::Conductors(_) => PacketContent::Conductors,
         Packet::Sync(_) => PacketContent::Other,
         Packet::Ack(_) | Packet::Nack(_) => {
             return Err(ConvertError::UnexpectedKind {

@@ -106,6 +106,9 @@ pub enum PacketContent {
     Header(SessionHeader),
     Keyframe(KeyframeRecord),
     Status(StatusRecord),
+    /// A keyframe's conductor centreline samples (`kind` "conductors"), stored raw only: nothing reads them
+    /// yet (they are for observing the conductors as image curves, docs/accuracy.md session 20).
+    Conductors,
     /// Valid but carrying nothing the store decodes further; still stored raw.
     Other,
     /// Delivered by the reliability layer (so acknowledged) but not decodable; kept raw for forensics.
@@ -119,6 +122,7 @@ impl PacketContent {
             PacketContent::Header(_) => "session_header",
             PacketContent::Keyframe(_) => "keyframe",
             PacketContent::Status(_) => "status",
+            PacketContent::Conductors => "conductors",
             PacketContent::Other => "other",
             PacketContent::Invalid => "invalid",
         }

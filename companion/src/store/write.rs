@@ -85,7 +85,7 @@ impl Store {
                     }
                 }
                 PacketContent::Status(status) => put_status(&tx, stream, packet.seq, status)?,
-                PacketContent::Other | PacketContent::Invalid => {}
+                PacketContent::Conductors | PacketContent::Other | PacketContent::Invalid => {}
             }
         }
         tx.commit()?;

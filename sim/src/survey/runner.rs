@@ -167,7 +167,7 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
          p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\nattitude_sigma_deg = {:?}\n\
          origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[keyframe]\nbaseline_m = {:?}\n\n\
-         [uplink]\ndrain_timeout_ms = 120000\n",
+         [uplink]\ndrain_timeout_ms = 120000\n\n[conductors]\nmax_samples = {}\n",
         c.width_px,
         c.height_px,
         c.f_px,
@@ -183,7 +183,8 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         s.origin.lat_deg,
         s.origin.lon_deg,
         s.origin.h_m,
-        baseline_m
+        baseline_m,
+        s.onboard.conductor_samples
     ))
 }
 
@@ -488,6 +489,35 @@ mod tests {
             .solve;
         assert!(!g.attitude_bias_in_sigma);
         assert_eq!(g.sigma_swing_deg, 0.0, "no wind, no swing");
+    }
+
+    /// `[onboard] conductor_samples` reaches the onboard's config (`--set onboard.conductor_samples=N`); none are
+    /// sent by default.
+    #[test]
+    fn the_onboard_sends_conductor_samples_only_when_asked() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let s = Scenario::load(&path).unwrap();
+        let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
+        assert_eq!(cfg.conductors.max_samples, 0);
+        let set = super::super::overrides::apply_overrides(
+            &text,
+            &["onboard.conductor_samples=48".to_string()],
+        )
+        .unwrap();
+        let s: Scenario = toml::from_str(&set).unwrap();
+        let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
+        assert_eq!(cfg.conductors.max_samples, 48);
+        let too_many = Scenario {
+            onboard: crate::scenario::OnboardSpec {
+                conductor_samples: 500,
+            },
+            ..s
+        };
+        assert!(
+            OnboardConfig::from_toml(&onboard_config_toml(&too_many).unwrap()).is_err(),
+            "more than a packet holds is refused by the onboard"
+        );
     }
 
     /// The paper flight through the onboard's keyframe selector, configured as a survey configures it, on the
