@@ -13,7 +13,7 @@ use sagscope_protocol::carrier::{Carrier, CarrierConfig, CarrierStats, SigningKe
 use sagscope_protocol::envelope;
 use sagscope_protocol::fragment::{self, MessageKey};
 use sagscope_protocol::packets::{
-    Detection, GeodeticOrigin, Keyframe, Packet, Pose, SessionHeader,
+    ConductorSamples, CurveSample, Detection, GeodeticOrigin, Keyframe, Packet, Pose, SessionHeader,
 };
 
 fn sample_packets() -> Vec<Packet> {
@@ -52,7 +52,20 @@ fn sample_packets() -> Vec<Packet> {
         model_id: 0x0102_0304,
         model_version: heapless::String::try_from("interop").expect("short"),
     };
-    vec![Packet::SessionHeader(header), Packet::Keyframe(keyframe)]
+    // The keyframe's conductor samples: 40 of them, a message of two datagrams.
+    let samples: Vec<CurveSample> = (0..40u16)
+        .map(|i| CurveSample {
+            u_16th_px: 16 * (1900 + i),
+            v_16th_px: 16 * (100 + 16 * i) + 8,
+            weight_flags: 32,
+        })
+        .collect();
+    let (conductors, _) = ConductorSamples::new(12, &samples);
+    vec![
+        Packet::SessionHeader(header),
+        Packet::Keyframe(keyframe),
+        Packet::Conductors(conductors),
+    ]
 }
 
 fn hex_list(items: &[Vec<u8>]) -> String {
