@@ -304,7 +304,37 @@ fn conductor_samples_are_stored_as_received() {
     assert!(back.reliable);
     assert_eq!(back.payload, payload);
     assert_eq!(envelope::decode(&back.payload).unwrap(), sent);
-    // The keyframe's own records are untouched by its samples.
+    // The keyframe's own records are untouched by its samples, which read back decoded.
     let s = store.sessions().unwrap()[0].id;
     assert_eq!(store.counts(s).unwrap().keyframes, 1);
+    let read = store.conductor_samples(s).unwrap();
+    assert_eq!(read.len(), 1);
+    assert_eq!((read[0].epoch, read[0].frame_id), (VEHICLE_A.epoch, 12));
+    let expected = [
+        CurveSampleRecord {
+            u_px: 1000.25,
+            v_px: 40.5,
+            column: false,
+            weight: 1.5,
+        },
+        CurveSampleRecord {
+            u_px: 8.5,
+            v_px: 2000.0625,
+            column: true,
+            weight: 0.75,
+        },
+    ];
+    assert_eq!(read[0].samples, expected);
+    // A stored "conductors" row whose bytes are something else is an error, not a panic.
+    let mut broken = Store::open_in_memory().unwrap();
+    let batch = vec![
+        packet(VEHICLE_A, 0, PacketContent::Header(header(1))),
+        packet(VEHICLE_A, 1, PacketContent::Conductors),
+    ];
+    broken.commit_batch(&batch).unwrap();
+    let s = broken.sessions().unwrap()[0].id;
+    assert!(matches!(
+        broken.conductor_samples(s),
+        Err(StoreError::UndecodablePacket { .. })
+    ));
 }

@@ -46,6 +46,8 @@ pub enum StoreError {
     OutOfRange { what: &'static str, value: i64 },
     #[error("unknown session id {0}")]
     UnknownSession(SessionId),
+    #[error("a stored {kind} packet does not decode as one: {reason}")]
+    UndecodablePacket { kind: &'static str, reason: String },
 }
 
 /// SQLite durability level of a commit.

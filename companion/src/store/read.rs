@@ -95,6 +95,52 @@ impl Store {
         Ok(frames)
     }
 
+    /// The conductor centreline samples of a session's keyframes, decoded from their stored packets, by
+    /// stream and sequence (a keyframe re-sent under a new epoch may bring its samples twice: join on
+    /// `(epoch, frame_id)` with [`Store::keyframes`]).
+    pub fn conductor_samples(
+        &self,
+        session: SessionId,
+    ) -> Result<Vec<ConductorSamplesRecord>, StoreError> {
+        let mut stmt = self.conn.prepare_cached(
+            "SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id
+             WHERE s.session_id = ?1 AND p.kind = ?2 ORDER BY s.id, p.seq",
+        )?;
+        let mut rows = stmt.query(params![session, PacketContent::Conductors.kind()])?;
+        let mut out = Vec::new();
+        while let Some(r) = rows.next()? {
+            let epoch = checked_u16(r.get(0)?, "epoch")?;
+            let payload: Vec<u8> = r.get(1)?;
+            let undecodable = |reason: String| StoreError::UndecodablePacket {
+                kind: PacketContent::Conductors.kind(),
+                reason,
+            };
+            let packet = sagscope_protocol::envelope::decode(&payload)
+                .map_err(|e| undecodable(e.to_string()))?;
+            let sagscope_protocol::packets::Packet::Conductors(c) = packet else {
+                return Err(undecodable(format!("it is a {} packet", packet.kind())));
+            };
+            out.push(ConductorSamplesRecord {
+                epoch,
+                frame_id: c.frame_seq,
+                samples: c
+                    .samples
+                    .iter()
+                    .map(|s| {
+                        let p = s.position_px();
+                        CurveSampleRecord {
+                            u_px: p.x,
+                            v_px: p.y,
+                            column: s.is_column(),
+                            weight: s.weight(),
+                        }
+                    })
+                    .collect(),
+            });
+        }
+        Ok(out)
+    }
+
     /// Every accepted packet, by stream (first seen first), reliable channel first, then sequence.
     pub fn packets(&self) -> Result<Vec<StoredPacket>, StoreError> {
         let mut stmt = self.conn.prepare_cached(

@@ -92,6 +92,27 @@ pub struct KeyframeRecord {
     pub detections: Vec<DetectionRecord>,
 }
 
+/// One keyframe's conductor centreline samples, decoded from their stored packet: points the conductors
+/// pass through in the keyframe's image (observed pixels); nothing in the solve reads them yet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConductorSamplesRecord {
+    /// Sender epoch; with `frame_id` it names the keyframe whose pose is theirs.
+    pub epoch: u16,
+    pub frame_id: u32,
+    pub samples: Vec<CurveSampleRecord>,
+}
+
+/// Where a conductor crosses one scan line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurveSampleRecord {
+    pub u_px: f64,
+    pub v_px: f64,
+    /// Found on a column scan (`u` fixed, `v` measured); else on a row scan.
+    pub column: bool,
+    /// Σ P(conductor) − floor over the crossing, cells.
+    pub weight: f64,
+}
+
 /// A status report of the vehicle (JSON object of the onboard's counters).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StatusRecord {
