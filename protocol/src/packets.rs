@@ -3,7 +3,8 @@
 //! These structs are what goes over the radio: compact, fixed-point, versioned by
 //! [`crate::envelope::PROTOCOL_VERSION`]. Postcard encodes them **by field order**, so the
 //! order of fields and of [`Packet`] variants is part of the format; golden byte vectors in
-//! `protocol/tests/golden.rs` pin it, and any change must bump the version.
+//! `protocol/tests/golden.rs` pin it, and any change to an existing packet must bump the version (a new
+//! variant appended at the end leaves every existing encoding as it was and keeps it).
 //!
 //! Conversions to and from domain values (f64 metres/pixels, nalgebra types) live in
 //! [`crate::quantize`]; they are checked (NaN or out-of-range input gives a
