@@ -27,6 +27,9 @@
 //! model = "models/spacer-seg-int8.onnx"   # or models/spacer-seg-fp32.onnx
 //! [uplink]
 //! max_datagrams_per_s = 200.0
+//! [conductors]
+//! max_samples = 0              # conductor centreline samples sent after each keyframe (≤ 96; 0: none)
+//! scan_step_cells = 8          # every 8th row and column of output cells is scanned
 //! ```
 
 use crate::conductors::CentrelineConfig;
