@@ -605,6 +605,20 @@ mod tests {
         assert!((c.boresight().angle() - 0.1f64.to_radians()).abs() < 1e-12);
         assert!(c.origin().is_some());
         assert!(OnboardConfig::from_toml("[spacers]\nborder_fraction = 0.7\n").is_err());
+        assert_eq!(
+            c.conductors.max_samples, 0,
+            "no conductor samples by default"
+        );
+        assert_eq!(
+            c.centreline_config(),
+            crate::conductors::CentrelineConfig::default()
+        );
+        let c = OnboardConfig::from_toml("[conductors]\nmax_samples = 32\nscan_step_cells = 4\n")
+            .unwrap();
+        assert_eq!(c.conductors.max_samples, 32);
+        assert_eq!(c.centreline_config().scan_step_cells, 4);
+        assert!(OnboardConfig::from_toml("[conductors]\nmax_samples = 97\n").is_err());
+        assert!(OnboardConfig::from_toml("[conductors]\nscan_step_cells = 0\n").is_err());
         assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = -0.1\n").is_err());
         assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = nan\n").is_err());
         let c = OnboardConfig::from_toml("[spacers]\nmerge_share = 0.0\n").unwrap();
