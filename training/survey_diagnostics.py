@@ -19,7 +19,12 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
         every estimated spacer's height error against the nearest true spacer, per span: the mean (the
         span's common shift, what the IMU's bias makes) and the spread about it (what the centroids make)
 
-`poses` and `spacers` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
+    python training/survey_diagnostics.py curves target/survey/paper
+        a survey flown with `--set onboard.conductor_samples=N`: the stored conductor samples against the true
+        sub-conductors projected with the reported poses (signed px perpendicular to the nearest one): per
+        keyframe the mean is the pose error the curves see, the scatter about it the samples' noise
+
+`poses`, `spacers` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
 """
 from __future__ import annotations
@@ -133,9 +138,117 @@ def spacers(out_dir: str) -> None:
           f"RMS {np.sqrt(np.mean(np.square(spreads))):.2f} cm")
 
 
+def _project(cam: dict, centre: np.ndarray, rot: np.ndarray, pts: np.ndarray):
+    """ENU points → observed pixels of the paper's camera model (`protocol/src/camera.rs`), and which are in
+    front of the camera and inside the image."""
+    q = (pts - centre) @ rot  # camera coordinates: rot is world_from_camera
+    z = q[:, 2]
+    ok = z > 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dx, dy = cam["f_px"] * q[:, 0] / z, cam["f_px"] * q[:, 1] / z
+    r2 = dx * dx + dy * dy
+    radial = cam["k1"] * r2 + cam["k2"] * r2 * r2
+    u = cam["x0_px"] + dx + dx * radial + cam["p1"] * (r2 + 2 * dx * dx) + 2 * cam["p2"] * dx * dy \
+        + cam["a"] * dx + cam["b"] * dy
+    v = cam["y0_px"] + dy + dy * radial + cam["p2"] * (r2 + 2 * dy * dy) + 2 * cam["p1"] * dx * dy
+    ok &= (u > -50) & (u < cam["width_px"] + 50) & (v > -50) & (v < cam["height_px"] + 50)
+    return np.stack([u, v], 1), ok
+
+
+def _conductor_samples(db) -> dict:
+    """(epoch, frame_id) → N×2 sample pixels, decoded from the stored `Conductors` packets."""
+    out = {}
+    rows = db.execute("SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id "
+                      "WHERE p.kind = 'conductors'")
+    for epoch, p in rows:
+        i, vals = 2, []
+        for _ in range(2):  # frame_seq, sample count: LEB128 varints
+            v = shift = 0
+            while True:
+                b = p[i]
+                i += 1
+                v |= (b & 0x7F) << shift
+                shift += 7
+                if b < 0x80:
+                    break
+            vals.append(v)
+        frame, n = vals
+        a = np.frombuffer(bytes(p[i : i + 5 * n]), dtype=np.uint8).reshape(n, 5).astype(np.int64)
+        out[(epoch, frame)] = np.stack([(a[:, 0] | a[:, 1] << 8) / 16.0, (a[:, 2] | a[:, 3] << 8) / 16.0], 1)
+    return out
+
+
+def curves(out_dir: str, gate_px: float = 3.0) -> None:
+    """The stored conductor samples against the true sub-conductors projected with the *reported* poses: each
+    sample's signed distance perpendicular to the nearest one. Per keyframe the mean of those is what the pose
+    error (attitude bias, boresight, RTK) does to the curves; the scatter about it is the samples' noise."""
+    d = Path(out_dir)
+    truth = json.loads((d / "truth.json").read_text())
+    db = sqlite3.connect(f"file:{d / 'ground.db'}?mode=ro", uri=True)
+    cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+    wires = []
+    for span in truth["spans"]:
+        for ph in span["phases"]:
+            a, b = np.array(ph["attach_a_enu"]), np.array(ph["attach_b_enu"])
+            u = (b - a)[:2] / np.linalg.norm((b - a)[:2])
+            right = np.array([u[1], -u[0], 0.0])
+            x = np.arange(0.0, ph["span_m"] + 0.25, 0.5)
+            c, x0, z0 = ph["catenary_parameter_m"], ph["low_point_x_m"], ph["low_point_enu"][2]
+            centre = np.stack([a[0] + u[0] * x, a[1] + u[1] * x, z0 + c * (np.cosh((x - x0) / c) - 1)], 1)
+            h = ph["bundle_spacing_m"] / 2
+            for dr, du in [(-h, h), (h, h), (h, -h), (-h, -h)][: ph["subconductors"]]:
+                wires.append(centre + dr * right + du * np.array([0.0, 0.0, 1.0]))
+    samples = _conductor_samples(db)
+    rows = db.execute("SELECT s.epoch, k.frame_id, k.capture_time_us, k.east_m, k.north_m, k.up_m, "
+                      "k.wfc_w, k.wfc_x, k.wfc_y, k.wfc_z FROM keyframes k JOIN streams s ON k.stream_id = s.id "
+                      "WHERE k.pose_valid = 1 ORDER BY k.capture_time_us").fetchall()
+    per_kf, resid, n_all = [], [], 0
+    for epoch, frame, t_us, e, n, up, *q in rows:
+        pts = samples.get((epoch, frame))
+        if pts is None:
+            continue
+        n_all += len(pts)
+        rot, centre = quat_matrix(*q), np.array([e, n, up])
+        segs = []
+        for w in wires:
+            uv, ok = _project(cam, centre, rot, w)
+            both = ok[:-1] & ok[1:]
+            segs.append(np.stack([uv[:-1][both], uv[1:][both]], 1))
+        segs = np.concatenate(segs) if segs else np.zeros((0, 2, 2))
+        if len(segs) == 0:
+            continue
+        p0, dv = segs[:, 0], segs[:, 1] - segs[:, 0]
+        len2 = np.maximum((dv ** 2).sum(1), 1e-12)
+        t = np.clip(((pts[:, None, :] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
+        e_vec = pts[:, None, :] - (p0[None] + t[..., None] * dv[None])
+        dist = np.linalg.norm(e_vec, axis=2)
+        k = dist.argmin(1)
+        near = dist[np.arange(len(pts)), k] <= gate_px
+        if near.sum() < 5:
+            continue
+        # signed: along the nearest segment's normal turned to +u (the wires run down the image)
+        tang = dv[k] / np.sqrt(len2[k])[:, None]
+        normal = np.stack([tang[:, 1], -tang[:, 0]], 1)
+        normal *= np.where(normal[:, 0] < 0, -1.0, 1.0)[:, None]
+        r = (e_vec[np.arange(len(pts)), k] * normal).sum(1)[near]
+        resid += list(r)
+        per_kf.append((t_us, r.mean(), r.std(), near.sum()))
+    a = np.array(per_kf)
+    means = a[:, 1]
+    half = len(a) // 2
+    lag1 = np.corrcoef(means[:-1], means[1:])[0, 1]
+    print(f"{len(a)} keyframes with samples, {n_all} samples, {len(resid)} within {gate_px} px of a true "
+          f"sub-conductor ({len(resid) / max(n_all, 1):.1%})")
+    print(f"per sample: median |r| {np.median(np.abs(resid)):.2f} px; within a keyframe: median std "
+          f"{np.median(a[:, 2]):.2f} px over a median {np.median(a[:, 3]):.0f} samples")
+    print(f"per keyframe mean r (the pose error seen across the curves): RMS {np.sqrt(np.mean(means ** 2)):.2f} px, "
+          f"mean {means.mean():+.2f} px, out / back {means[:half].mean():+.2f} / {means[half:].mean():+.2f} px, "
+          f"lag-1 autocorrelation {lag1:.2f}")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "spacers":
-        spacers(sys.argv[2])
+    if len(sys.argv) == 3 and sys.argv[1] in ("spacers", "curves"):
+        {"spacers": spacers, "curves": curves}[sys.argv[1]](sys.argv[2])
     elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids"):
         {"poses": poses, "centroids": centroids}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
     else:
