@@ -82,34 +82,22 @@ impl SegmentationOutput {
         }
     }
 
+    /// Row-major index of output cell (col, row), `None` outside.
+    fn cell_index(&self, col: u32, row: u32) -> Option<usize> {
+        (col < self.out_width && row < self.out_height)
+            .then(|| row as usize * self.out_width as usize + col as usize)
+    }
+
     /// Class of output cell (col, row), `None` outside.
     pub fn class_at(&self, col: u32, row: u32) -> Option<u8> {
-        if col >= self.out_width || row >= self.out_height {
-            return None;
-        }
-        self.classes
-            .get(row as usize * self.out_width as usize + col as usize)
-            .copied()
+        self.cell_index(col, row)
+            .and_then(|k| self.classes.get(k).copied())
     }
 
     /// Spacer probability (0–255) of output cell (col, row), `None` outside.
     pub fn spacer_prob_at(&self, col: u32, row: u32) -> Option<u8> {
-        if col >= self.out_width || row >= self.out_height {
-            return None;
-        }
-        self.spacer_prob
-            .get(row as usize * self.out_width as usize + col as usize)
-            .copied()
-    }
-
-    /// Conductor probability (0–255) of output cell (col, row), `None` outside.
-    pub fn conductor_prob_at(&self, col: u32, row: u32) -> Option<u8> {
-        if col >= self.out_width || row >= self.out_height {
-            return None;
-        }
-        self.conductor_prob
-            .get(row as usize * self.out_width as usize + col as usize)
-            .copied()
+        self.cell_index(col, row)
+            .and_then(|k| self.spacer_prob.get(k).copied())
     }
 
     /// Input-pixel coordinates of the centre of output cell (col, row).

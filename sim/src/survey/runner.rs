@@ -500,11 +500,7 @@ mod tests {
         let s = Scenario::load(&path).unwrap();
         let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
         assert_eq!(cfg.conductors.max_samples, 0);
-        let set = super::super::overrides::apply_overrides(
-            &text,
-            &["onboard.conductor_samples=48".to_string()],
-        )
-        .unwrap();
+        let set = apply_overrides(&text, &["onboard.conductor_samples=48".to_string()]).unwrap();
         let s: Scenario = toml::from_str(&set).unwrap();
         let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
         assert_eq!(cfg.conductors.max_samples, 48);
