@@ -32,12 +32,22 @@
 //! min_spacers = 3
 //! ledger_sigma_m = 0.05     # 1σ of a ledger attachment height
 //! shared_errors_in_fit = false   # true: fit the attitude bias's shared errors with the curve (GLS)
+//!
+//! [curves]                 # the conductor samples in the solve (crate::curves::CurveConfig, same keys)
+//! subconductors = 0        # sub-conductors per phase bundle; 0: samples stored, not used
+//! bundle_spacing_m = 0.45
+//! sigma_px = 1.0           # a sample's 1σ across the conductor's image
+//! sigma_across_m = 0.05    # the first solve's curve, 1σ across the conductor
+//! gate_px = 2.5            # farther from every projected curve: left out
+//! ambiguity_px = 2.0       # a second curve this much farther at most: left out
+//! tower_clearance_m = 15.0
 //! ```
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::curves::CurveConfig;
 use crate::solve::{LossKind, SolveConfig};
 use crate::span::SpanConfig;
 use crate::store::Durability;
@@ -251,6 +261,7 @@ pub struct GroundSettings {
     pub service: ServiceSettings,
     pub solve: SolveSettings,
     pub span: SpanConfig,
+    pub curves: CurveConfig,
 }
 
 impl GroundSettings {
@@ -336,7 +347,11 @@ impl GroundSettings {
             swing.is_finite() && (0.0..=45.0).contains(&swing),
             "solve.sigma_swing_deg",
             || format!("{swing} is not an angle of 0 … 45 degrees (0 turns the swing off)"),
-        )
+        )?;
+        match self.curves.invalid() {
+            Some((key, reason)) => Err(ConfigError::Invalid { key, reason }),
+            None => Ok(()),
+        }
     }
 }
 
@@ -408,6 +423,11 @@ mod tests {
             ("[solve]\nsigma_swing_deg = -1.0", "solve.sigma_swing_deg"),
             ("[solve]\nsigma_swing_deg = 90.0", "solve.sigma_swing_deg"),
             ("[span]\nledger_sigma_m = 0.0", "span.ledger_sigma_m"),
+            ("[curves]\ngate_px = 0.0", "curves.gate_px"),
+            (
+                "[curves]\ntower_clearance_m = -1.0",
+                "curves.tower_clearance_m",
+            ),
         ] {
             match GroundSettings::from_toml(text) {
                 Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),

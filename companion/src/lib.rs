@@ -4,6 +4,7 @@ pub mod associate;
 pub mod ba;
 pub mod bal;
 pub mod config;
+pub mod curves;
 pub mod geometry;
 pub mod ingest;
 pub mod ledger;

@@ -119,6 +119,7 @@ fn pipeline(scene: &Scene) -> PipelineSolver {
         reference,
         solve: SolveConfig::default(),
         span: SpanConfig::default(),
+        curves: Default::default(),
         settings_json: serde_json::json!({"test": "ingest_pipeline"}),
     }
 }

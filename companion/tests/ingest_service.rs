@@ -8,7 +8,9 @@ use std::time::Duration;
 
 use sagscope_companion::ingest::solver::{SolveOutcome, SolverError, SurveySolver};
 use sagscope_companion::service::{ServiceConfig, run};
-use sagscope_companion::store::{KeyframeRecord, SessionRecord, SpanRecord, Store, StreamKey};
+use sagscope_companion::store::{
+    ConductorSamplesRecord, KeyframeRecord, SessionRecord, SpanRecord, Store, StreamKey,
+};
 use sagscope_protocol::carrier::{Carrier, CarrierConfig, SigningKey};
 use sagscope_protocol::link::{Link, MemoryLink};
 use vehicle::{KEY, Vehicle, header, keyframe};
@@ -24,6 +26,7 @@ impl SurveySolver for CountingSolver {
         &mut self,
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
+        _samples: &[ConductorSamplesRecord],
     ) -> Result<SolveOutcome, SolverError> {
         let n_det: usize = keyframes.iter().map(|k| k.detections.len()).sum();
         let mean_e: f64 = keyframes

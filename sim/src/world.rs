@@ -10,6 +10,10 @@ use crate::catenary::{Catenary, CatenaryError, SagTruth};
 use crate::scenario::{Scenario, ScenarioError, WindSpec};
 use crate::terrain::Terrain;
 
+/// Sub-conductor offsets in the bundle cross-section, as (right, up) metres: the ground's layout, one
+/// definition for the world and its survey.
+pub use sagscope_companion::curves::bundle_offsets;
+
 /// Why a world could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
@@ -151,27 +155,6 @@ pub struct World {
     pub spans: Vec<Span>,
     /// Wind.
     pub wind: WindSpec,
-}
-
-/// Sub-conductor offsets in the bundle cross-section, as (right, up) metres.
-pub fn bundle_offsets(subconductors: u32, spacing_m: f64) -> Vec<Vector2<f64>> {
-    let h = spacing_m / 2.0;
-    match subconductors {
-        2 => vec![Vector2::new(-h, 0.0), Vector2::new(h, 0.0)],
-        4 => vec![
-            Vector2::new(-h, h),
-            Vector2::new(h, h),
-            Vector2::new(h, -h),
-            Vector2::new(-h, -h),
-        ],
-        6 => (0..6)
-            .map(|k| {
-                let a = std::f64::consts::FRAC_PI_3 * k as f64;
-                Vector2::new(spacing_m * a.cos(), spacing_m * a.sin())
-            })
-            .collect(),
-        _ => vec![Vector2::zeros()],
-    }
 }
 
 /// Horizontal stations (metres from A) of `n` spacers: subspans along the conductor with the two end subspans

@@ -143,7 +143,8 @@ fn pipeline(args: &SolveArgs, settings: &GroundSettings) -> Result<Option<Pipeli
         reference,
         solve: settings.solve.to_config(),
         span: settings.span.clone(),
-        settings_json: serde_json::json!({"solve": settings.solve, "span": settings.span}),
+        curves: settings.curves,
+        settings_json: serde_json::json!({"solve": settings.solve, "span": settings.span, "curves": settings.curves}),
     }))
 }
 

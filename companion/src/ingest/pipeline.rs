@@ -8,14 +8,17 @@ use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2};
 use sagscope_protocol::geodesy::LocalFrame;
 
 use super::solver::{SolveOutcome, SolverError, SurveySolver};
-use super::survey::solve_keyframes;
+use super::survey::{solve_curve_samples, solve_keyframes};
+use crate::curves::{CurveConfig, CurveStats, PhaseCurve, control_points};
 use crate::ledger::{LedgerEnu, TowerLedger};
 use crate::report::SpanReport;
-use crate::solve::{BIAS_WINDOWS_PER_TAU, SolveConfig, SpacerEstimate, SurveyInput, solve_survey};
+use crate::solve::{
+    BIAS_WINDOWS_PER_TAU, SolveConfig, SpacerEstimate, SurveyInput, SurveySolution, solve_survey,
+};
 use crate::span::{
     AttachHeight, Attachments, GroundModel, SharedError, SpanConfig, SpanPoint, fit_span_shared,
 };
-use crate::store::{KeyframeRecord, SessionRecord, SpanRecord};
+use crate::store::{ConductorSamplesRecord, KeyframeRecord, SessionRecord, SpanRecord};
 
 /// Reference sags (span from 1, phase name) → metres, e.g. from the sim's `truth.json`.
 pub type ReferenceSags = BTreeMap<(u32, String), f64>;
@@ -29,6 +32,8 @@ pub struct PipelineSolver {
     pub reference: ReferenceSags,
     pub solve: SolveConfig,
     pub span: SpanConfig,
+    /// Whether and how the conductor samples refine the solve (a second solve, [`crate::curves`]).
+    pub curves: CurveConfig,
     /// The settings as written to each solution.
     pub settings_json: serde_json::Value,
 }
@@ -42,18 +47,18 @@ impl SurveySolver for PipelineSolver {
         &mut self,
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
+        samples: &[ConductorSamplesRecord],
     ) -> Result<SolveOutcome, SolverError> {
         let frame = LocalFrame::new(session.header.origin);
         let ledger = self.ledger.to_enu(&frame);
         let [w, x, y, z] = session.header.boresight_wxyz;
-        let input = SurveyInput {
+        let mut input = SurveyInput {
             camera: session.header.camera,
             boresight: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
             keyframes: solve_keyframes(keyframes),
             ledger: ledger.clone(),
             control_points: Vec::new(),
         };
-        let solution = solve_survey(&input, &self.solve).map_err(|e| SolverError(e.to_string()))?;
         let ground = match &self.terrain_csv {
             Some(text) => Some(
                 GroundModel::from_csv_str(text, &frame)
@@ -61,33 +66,124 @@ impl SurveySolver for PipelineSolver {
             ),
             None => None,
         };
+        let mut solution =
+            solve_survey(&input, &self.solve).map_err(|e| SolverError(e.to_string()))?;
+        let mut reports = self.fit_all(&ledger, &solution, ground.as_ref())?;
+        // The conductors' curves: a second solve with the samples near the first one's curves.
+        let mut curve_stats = None;
+        if self.curves.enabled() && !samples.is_empty() {
+            let curves: Vec<PhaseCurve> = reports
+                .iter()
+                .filter_map(|r| {
+                    PhaseCurve::from_span(
+                        r.span,
+                        &r.phase,
+                        &r.result,
+                        self.curves.tower_clearance_m,
+                        self.curves.station_step_m,
+                    )
+                })
+                .collect();
+            let (points, stats) = control_points(
+                &solve_curve_samples(keyframes, samples),
+                &solution.poses,
+                &solution.camera,
+                &curves,
+                &self.curves,
+            );
+            curve_stats = Some(stats);
+            if !points.is_empty() {
+                input.control_points = points;
+                match solve_survey(&input, &self.solve) {
+                    Ok(second) => {
+                        reports = self.fit_all(&ledger, &second, ground.as_ref())?;
+                        solution = second;
+                    }
+                    Err(e) => {
+                        tracing::warn!(error = %e, "the solve with the conductor samples failed; the first one stands");
+                    }
+                }
+            }
+        }
+        let spans = reports
+            .iter()
+            .map(span_record)
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(SolveOutcome {
+            spans,
+            summary: solve_summary(&solution, curve_stats),
+        })
+    }
+}
+
+/// The counters and costs of a solve, as stored with its solution.
+fn solve_summary(solution: &SurveySolution, curves: Option<CurveStats>) -> serde_json::Value {
+    let st = &solution.stats;
+    let mut summary = serde_json::json!({
+        "n_keyframes": st.n_keyframes,
+        "n_detections": st.n_detections,
+        "n_associated": st.n_associated,
+        "n_tracks_rejected": st.n_tracks_rejected,
+        "n_spacers": solution.spacers.len(),
+        "ba_iterations": st.ba_iterations,
+        "initial_cost": st.initial_cost,
+        "final_cost": st.final_cost,
+        "reprojection_rms_px": st.reprojection_rms_px,
+        "variance_factor": st.variance_factor,
+        "wall_time_s": st.wall_time_s,
+    });
+    if let Some(c) = curves {
+        summary["curve_samples"] = serde_json::json!({
+            "n_samples": c.n_samples,
+            "n_used": c.n_used,
+            "n_off_curve": c.n_off_curve,
+            "n_ambiguous": c.n_ambiguous,
+            "n_kept_in_adjustment": st.n_control_observations,
+            "rms_px": st.control_rms_px,
+        });
+    }
+    summary
+}
+
+/// A span report as its store record (the report itself is the record's `detail`).
+fn span_record(report: &SpanReport) -> Result<SpanRecord, SolverError> {
+    let r = &report.result;
+    Ok(SpanRecord {
+        span: report.span,
+        phase: report.phase.clone(),
+        from_tower: report.from_tower.clone(),
+        to_tower: report.to_tower.clone(),
+        true_sag_m: report.true_sag_m,
+        sag_m: r.sag_m,
+        parabola_sag_m: r.parabola.as_ref().map(|c| c.sag.sag_m),
+        catenary_sag_m: r.catenary.as_ref().map(|c| c.sag.sag_m),
+        perp_sag_m: r.reported().map(|c| c.sag.perp_sag_m),
+        sigma_m: r.sigma_m,
+        n_spacers: u32::try_from(r.n_spacers).unwrap_or(u32::MAX),
+        status: r.status.label().to_owned(),
+        detail: serde_json::to_value(report)
+            .map_err(|e| SolverError(format!("span report: {e}")))?,
+    })
+}
+
+impl PipelineSolver {
+    /// Every span × phase of a solution, fitted.
+    fn fit_all(
+        &self,
+        ledger: &LedgerEnu,
+        solution: &SurveySolution,
+        ground: Option<&GroundModel>,
+    ) -> Result<Vec<SpanReport>, SolverError> {
         let mut groups: BTreeMap<(usize, usize), Vec<&SpacerEstimate>> = BTreeMap::new();
         for s in &solution.spacers {
             groups.entry((s.span, s.phase)).or_default().push(s);
         }
-        let mut spans = Vec::new();
-        for ((span, phase), spacers) in groups {
-            spans.push(self.fit_one(&ledger, span, phase, &spacers, ground.as_ref())?);
-        }
-        let st = &solution.stats;
-        let summary = serde_json::json!({
-            "n_keyframes": st.n_keyframes,
-            "n_detections": st.n_detections,
-            "n_associated": st.n_associated,
-            "n_tracks_rejected": st.n_tracks_rejected,
-            "n_spacers": solution.spacers.len(),
-            "ba_iterations": st.ba_iterations,
-            "initial_cost": st.initial_cost,
-            "final_cost": st.final_cost,
-            "reprojection_rms_px": st.reprojection_rms_px,
-            "variance_factor": st.variance_factor,
-            "wall_time_s": st.wall_time_s,
-        });
-        Ok(SolveOutcome { spans, summary })
+        groups
+            .into_iter()
+            .map(|((span, phase), spacers)| self.fit_one(ledger, span, phase, &spacers, ground))
+            .collect()
     }
-}
 
-impl PipelineSolver {
     fn fit_one(
         &self,
         ledger: &LedgerEnu,
@@ -95,7 +191,7 @@ impl PipelineSolver {
         phase: usize,
         spacers: &[&SpacerEstimate],
         ground: Option<&GroundModel>,
-    ) -> Result<SpanRecord, SolverError> {
+    ) -> Result<SpanReport, SolverError> {
         let (ta, tb) = ledger
             .span_towers(span)
             .ok_or_else(|| SolverError(format!("spacers assigned to unknown span {span}")))?;
@@ -131,30 +227,13 @@ impl PipelineSolver {
         let result = fit_span_shared(&points, &shared, &attachments, &self.span, ground)
             .map_err(|e| SolverError(format!("span {span} phase {phase_name}: {e}")))?;
         let span_u32 = u32::try_from(span).unwrap_or(u32::MAX);
-        let report = SpanReport {
+        Ok(SpanReport {
             span: span_u32,
             phase: phase_name.clone(),
             from_tower: ta.id.clone(),
             to_tower: tb.id.clone(),
-            true_sag_m: self.reference.get(&(span_u32, phase_name.clone())).copied(),
+            true_sag_m: self.reference.get(&(span_u32, phase_name)).copied(),
             result,
-        };
-        let r = &report.result;
-        Ok(SpanRecord {
-            span: span_u32,
-            phase: phase_name,
-            from_tower: ta.id.clone(),
-            to_tower: tb.id.clone(),
-            true_sag_m: report.true_sag_m,
-            sag_m: r.sag_m,
-            parabola_sag_m: r.parabola.as_ref().map(|c| c.sag.sag_m),
-            catenary_sag_m: r.catenary.as_ref().map(|c| c.sag.sag_m),
-            perp_sag_m: r.reported().map(|c| c.sag.perp_sag_m),
-            sigma_m: r.sigma_m,
-            n_spacers: u32::try_from(r.n_spacers).unwrap_or(u32::MAX),
-            status: r.status.label().to_owned(),
-            detail: serde_json::to_value(&report)
-                .map_err(|e| SolverError(format!("span report: {e}")))?,
         })
     }
 }

@@ -1,7 +1,9 @@
 //! The solve step of the ground loop, behind a small trait so the service and replay drive any solver:
 //! the real one (geometry + span fit) or a test double.
 
-use crate::store::{KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store, StoreError};
+use crate::store::{
+    ConductorSamplesRecord, KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store, StoreError,
+};
 
 /// What one solve of a session produced.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,11 +24,13 @@ pub trait SurveySolver: Send {
     /// Settings to store with each solution (so a solution says how it was made).
     fn settings(&self) -> serde_json::Value;
 
-    /// Solves one session from all its keyframes (capture-time order, without repeats).
+    /// Solves one session from all its keyframes (capture-time order, without repeats) and their conductor
+    /// samples (any order; those of keyframes not in `keyframes` are ignored).
     fn solve(
         &mut self,
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
+        samples: &[ConductorSamplesRecord],
     ) -> Result<SolveOutcome, SolverError>;
 }
 
@@ -60,8 +64,14 @@ pub fn solve_session(
 ) -> Result<SessionSolution, SolveSessionError> {
     let record = store.session(session)?;
     let keyframes = store.keyframes(session)?;
+    // The samples refine the solve but are not needed for it: a stored packet that no longer decodes costs
+    // the samples, never the solution.
+    let samples = store.conductor_samples(session).unwrap_or_else(|e| {
+        tracing::warn!(session, error = %e, "conductor samples left out of the solve");
+        Vec::new()
+    });
     let outcome = solver
-        .solve(&record, &keyframes)
+        .solve(&record, &keyframes, &samples)
         .map_err(|source| SolveSessionError::Solver { session, source })?;
     let n_keyframes = u32::try_from(keyframes.len()).unwrap_or(u32::MAX);
     let solution_id = store.insert_solution(

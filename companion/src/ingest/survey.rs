@@ -2,23 +2,35 @@
 
 use nalgebra::{Vector2, Vector3};
 
-use crate::solve::{Detection, FixType, Keyframe};
-use crate::store::KeyframeRecord;
+use std::collections::HashMap;
 
-/// Converts the stored keyframes of one session into solve keyframes. Pose-less keyframes are left out
-/// (their detections cannot be placed). The solve's `seq` is the onboard frame id when those are unique
-/// in the session (the usual case), else the position in capture order, so it is always unique.
-pub fn solve_keyframes(records: &[KeyframeRecord]) -> Vec<Keyframe> {
+use crate::curves::{CurveSample, KeyframeSamples};
+use crate::solve::{Detection, FixType, Keyframe};
+use crate::store::{ConductorSamplesRecord, KeyframeRecord};
+
+/// The solve's `seq` of each stored keyframe: the onboard frame id when those are unique in the session (the
+/// usual case), else the position in capture order, so it is always unique.
+fn solve_seqs(records: &[KeyframeRecord]) -> Vec<u32> {
     let mut ids: Vec<u32> = records.iter().map(|k| k.frame_id).collect();
     ids.sort_unstable();
     let unique = ids.windows(2).all(|w| w[0] != w[1]);
     records
         .iter()
         .enumerate()
-        .filter_map(|(i, k)| {
+        .map(|(i, k)| if unique { k.frame_id } else { i as u32 })
+        .collect()
+}
+
+/// Converts the stored keyframes of one session into solve keyframes. Pose-less keyframes are left out
+/// (their detections cannot be placed). The solve's `seq`: see [`solve_seqs`].
+pub fn solve_keyframes(records: &[KeyframeRecord]) -> Vec<Keyframe> {
+    records
+        .iter()
+        .zip(solve_seqs(records))
+        .filter_map(|(k, seq)| {
             let pose = k.pose.as_ref()?;
             Some(Keyframe {
-                seq: if unique { k.frame_id } else { i as u32 },
+                seq,
                 capture_time_us: k.capture_time_us,
                 centre_m: pose.position_enu_m,
                 world_from_camera: pose.world_from_camera,
@@ -42,4 +54,97 @@ pub fn solve_keyframes(records: &[KeyframeRecord]) -> Vec<Keyframe> {
             })
         })
         .collect()
+}
+
+/// The stored conductor samples of a session's keyframes under the solve's `seq` of [`solve_keyframes`]
+/// (joined on `(epoch, frame_id)`; samples of keyframes not in `records`, or a repeat of a keyframe's
+/// packet, are left out).
+pub fn solve_curve_samples(
+    records: &[KeyframeRecord],
+    samples: &[ConductorSamplesRecord],
+) -> Vec<KeyframeSamples> {
+    let mut seq_of: HashMap<(u16, u32), u32> = records
+        .iter()
+        .zip(solve_seqs(records))
+        .map(|(k, seq)| ((k.epoch, k.frame_id), seq))
+        .collect();
+    samples
+        .iter()
+        .filter_map(|s| {
+            let seq = seq_of.remove(&(s.epoch, s.frame_id))?;
+            Some(KeyframeSamples {
+                seq,
+                samples: s
+                    .samples
+                    .iter()
+                    .map(|c| CurveSample {
+                        pixel: nalgebra::Vector2::new(c.u_px, c.v_px),
+                    })
+                    .collect(),
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    use super::*;
+    use crate::store::{CurveSampleRecord, PoseRecord};
+
+    fn keyframe(epoch: u16, frame_id: u32) -> KeyframeRecord {
+        KeyframeRecord {
+            epoch,
+            frame_id,
+            capture_time_us: u64::from(frame_id) * 1000,
+            pose: Some(PoseRecord {
+                position_enu_m: Vector3::zeros(),
+                world_from_camera: UnitQuaternion::identity(),
+                horizontal_sigma_m: 0.01,
+                vertical_sigma_m: 0.02,
+                attitude_sigma_rad: 1e-3,
+                gnss_fix_type: 6,
+            }),
+            detections: Vec::new(),
+        }
+    }
+
+    fn samples(epoch: u16, frame_id: u32, u_px: f64) -> ConductorSamplesRecord {
+        ConductorSamplesRecord {
+            epoch,
+            frame_id,
+            samples: vec![CurveSampleRecord {
+                u_px,
+                v_px: 10.0,
+                column: false,
+                weight: 1.0,
+            }],
+        }
+    }
+
+    #[test]
+    fn samples_join_their_keyframes_under_the_solve_seq() {
+        // Unique frame ids: the seq is the frame id; samples of an unknown keyframe and a repeat are dropped.
+        let kfs = [keyframe(1, 5), keyframe(1, 6)];
+        let got = solve_curve_samples(
+            &kfs,
+            &[
+                samples(1, 6, 1.0),
+                samples(1, 6, 2.0),
+                samples(1, 9, 3.0),
+                samples(2, 5, 4.0),
+            ],
+        );
+        assert_eq!(got.len(), 1);
+        assert_eq!((got[0].seq, got[0].samples[0].pixel.x), (6, 1.0));
+        assert_eq!(solve_keyframes(&kfs)[1].seq, 6);
+        // A frame id under two epochs: seqs are capture positions, and each epoch's samples find theirs.
+        let kfs = [keyframe(1, 5), keyframe(2, 5)];
+        let got = solve_curve_samples(&kfs, &[samples(2, 5, 7.0), samples(1, 5, 8.0)]);
+        let seqs: Vec<(u32, f64)> = got.iter().map(|k| (k.seq, k.samples[0].pixel.x)).collect();
+        assert_eq!(seqs, [(1, 7.0), (0, 8.0)]);
+        let solve: Vec<u32> = solve_keyframes(&kfs).iter().map(|k| k.seq).collect();
+        assert_eq!(solve, [0, 1]);
+    }
 }

@@ -140,6 +140,8 @@ pub struct Scene {
     pub truth: Vec<(usize, usize, Vector3<f64>)>,
     /// The true `world_from_camera` of every keyframe, by seq.
     pub true_attitudes: Vec<UnitQuaternion<f64>>,
+    /// The true camera centre of every keyframe, by seq.
+    pub true_centres: Vec<Vector3<f64>>,
 }
 
 /// Camera attitude flying east or west with the optical axis `pitch_deg` below the horizon.
@@ -204,6 +206,7 @@ pub fn generate(p: &SceneParams) -> Scene {
     let total_m = p.spans as f64 * p.span_length_m;
     let mut keyframes = Vec::new();
     let mut true_attitudes = Vec::new();
+    let mut true_centres = Vec::new();
     let mut t_us = 0u64;
     for (pass, lateral) in p.passes_m.iter().enumerate() {
         let east = pass % 2 == 0;
@@ -331,6 +334,7 @@ pub fn generate(p: &SceneParams) -> Scene {
                 detections,
             });
             true_attitudes.push(truth_q);
+            true_centres.push(centre);
             t_us += 500_000;
         }
     }
@@ -360,5 +364,6 @@ pub fn generate(p: &SceneParams) -> Scene {
         },
         truth,
         true_attitudes,
+        true_centres,
     }
 }

@@ -112,6 +112,7 @@ pub fn solver(args: &GroundArgs) -> Result<PipelineSolver> {
         reference,
         solve: settings.solve.to_config(),
         span: settings.span.clone(),
+        curves: settings.curves,
         settings_json: serde_json::to_value(&settings)?,
     })
 }

@@ -148,6 +148,16 @@ pub fn ground_config_toml(s: &Scenario) -> String {
             sagscope_companion::config::WINDY_SIGMA_SWING_DEG
         ));
     }
+    // The conductor samples, when the onboard sends them, refine the solve; the ground needs the bundle's
+    // layout for that (an operator's knowledge of the line; one layout for every phase).
+    if s.onboard.conductor_samples > 0
+        && let Some(p) = s.line.phases.first()
+    {
+        toml.push_str(&format!(
+            "\n[curves]\nsubconductors = {}\nbundle_spacing_m = {:?}\n",
+            p.subconductors, p.bundle_spacing_m
+        ));
+    }
     toml
 }
 
@@ -452,6 +462,7 @@ pub fn run_survey(opts: &SurveyOptions) -> Result<SurveyOutcome> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sagscope_companion::config::GroundSettings;
     use sagscope_firmware::config::OnboardConfig;
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
 
@@ -459,7 +470,6 @@ mod tests {
     /// sags' σ and, being windy, the swing model; without a bias or a wind none of it.
     #[test]
     fn the_ground_gets_the_imu_bias_for_the_sigma() {
-        use sagscope_companion::config::GroundSettings;
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/harsh.toml");
         let mut s = Scenario::load(&path).unwrap();
         let g = GroundSettings::from_toml(&ground_config_toml(&s))
@@ -491,8 +501,8 @@ mod tests {
         assert_eq!(g.sigma_swing_deg, 0.0, "no wind, no swing");
     }
 
-    /// `[onboard] conductor_samples` reaches the onboard's config (`--set onboard.conductor_samples=N`); none are
-    /// sent by default.
+    /// `[onboard] conductor_samples` reaches the onboard's config (`--set onboard.conductor_samples=N`) and the
+    /// bundle's layout the ground's `[curves]`; none are sent (or used) by default.
     #[test]
     fn the_onboard_sends_conductor_samples_only_when_asked() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
@@ -500,10 +510,17 @@ mod tests {
         let s = Scenario::load(&path).unwrap();
         let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
         assert_eq!(cfg.conductors.max_samples, 0);
+        let ground = GroundSettings::from_toml(&ground_config_toml(&s)).unwrap();
+        assert!(!ground.curves.enabled(), "no samples, none used");
         let set = apply_overrides(&text, &["onboard.conductor_samples=48".to_string()]).unwrap();
         let s: Scenario = toml::from_str(&set).unwrap();
         let cfg = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
         assert_eq!(cfg.conductors.max_samples, 48);
+        // The ground then knows the bundle the samples are of (the paper line's 4 × 450 mm).
+        let curves = GroundSettings::from_toml(&ground_config_toml(&s))
+            .unwrap()
+            .curves;
+        assert_eq!((curves.subconductors, curves.bundle_spacing_m), (4, 0.45));
         let too_many = Scenario {
             onboard: crate::scenario::OnboardSpec {
                 conductor_samples: 500,
