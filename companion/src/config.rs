@@ -41,6 +41,7 @@
 //! gate_px = 2.5            # farther from every projected curve: left out
 //! ambiguity_px = 2.0       # a second curve this much farther at most: left out
 //! tower_clearance_m = 15.0
+//! debias = true            # remove the samples' mean offset from the curves per cell of a 4 × 4 image grid
 //! ```
 
 use std::path::Path;

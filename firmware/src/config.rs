@@ -341,7 +341,7 @@ impl Default for UplinkSection {
 #[serde(default, deny_unknown_fields)]
 pub struct ConductorsSection {
     /// Most samples a keyframe sends, spread evenly over what the scans found (0: none sent, the
-    /// default while the ground does not use them; at most `MAX_CURVE_SAMPLES`).
+    /// default while the ground's use of them does not pay; at most `MAX_CURVE_SAMPLES`).
     pub max_samples: usize,
     /// Every this many output cells a row and a column are scanned.
     pub scan_step_cells: u32,

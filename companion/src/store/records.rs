@@ -93,7 +93,7 @@ pub struct KeyframeRecord {
 }
 
 /// One keyframe's conductor centreline samples, decoded from their stored packet: points the conductors
-/// pass through in the keyframe's image (observed pixels); nothing in the solve reads them yet.
+/// pass through in the keyframe's image (observed pixels); the solve reads them with `[curves]` on (`crate::curves`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConductorSamplesRecord {
     /// Sender epoch; with `frame_id` it names the keyframe whose pose is theirs.
