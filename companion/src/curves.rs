@@ -423,6 +423,7 @@ mod tests {
     use super::*;
     use nalgebra::UnitQuaternion;
 
+    /// The survey camera at half resolution, without distortion.
     fn camera() -> CameraModel {
         CameraModel {
             width_px: 1920,
@@ -430,12 +431,7 @@ mod tests {
             f_px: 1334.0,
             x0_px: 960.0,
             y0_px: 540.0,
-            k1: 0.0,
-            k2: 0.0,
-            p1: 0.0,
-            p2: 0.0,
-            a: 0.0,
-            b: 0.0,
+            ..CameraModel::phantom4rtk().without_distortion()
         }
     }
 
@@ -574,6 +570,46 @@ mod tests {
         let (cps, stats) = control_points(&samples, &[pose], &cam, &[curve], &cfg);
         assert_eq!(stats.n_used, 1, "{stats:?}");
         assert!((cps[0].position_m.y).abs() < 0.005 && (cps[0].position_m.z - 30.0).abs() < 0.005);
+    }
+
+    #[test]
+    fn the_samples_mean_offset_from_the_curves_is_removed_per_image_cell() {
+        let (curve, pose) = scene();
+        let cam = camera();
+        // 40 samples of the right sub-conductor between 78 and 82 m (one grid cell), all 0.8 px to the right.
+        let exact: Vec<Vector2<f64>> = (0..40)
+            .map(|k| {
+                let on = Vector3::new(78.0 + 0.1 * f64::from(k), -0.225, 30.0);
+                cam.project(&pose_of(&pose).to_camera(&on)).unwrap()
+            })
+            .collect();
+        let samples = [KeyframeSamples {
+            seq: 7,
+            samples: exact
+                .iter()
+                .map(|p| CurveSample {
+                    pixel: p + Vector2::new(0.8, 0.0),
+                })
+                .collect(),
+        }];
+        let offset = |debias| {
+            let cfg = CurveConfig {
+                subconductors: 2,
+                debias,
+                ..CurveConfig::default()
+            };
+            let (cps, stats) =
+                control_points(&samples, &[pose], &cam, std::slice::from_ref(&curve), &cfg);
+            assert_eq!(stats.n_used, 40);
+            cps.iter()
+                .zip(&exact)
+                .map(|(c, e)| (c.observations[0].1 - e).x)
+                .sum::<f64>()
+                / 40.0
+        };
+        // Across the line only: the part of the offset along the (steep) image line stays.
+        assert!((offset(false) - 0.8).abs() < 1e-9);
+        assert!(offset(true).abs() < 0.1, "{}", offset(true));
     }
 
     #[test]
