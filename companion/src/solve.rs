@@ -1034,6 +1034,7 @@ fn solve_round(
     }
     let final_opts = SolverOptions {
         point_covariance: true,
+        covariance_points: n_tracks,
         ..opts
     };
     let second = solve(&model, &mut state, &kept_obs, &final_opts)?;

@@ -61,6 +61,9 @@ pub struct SolverOptions {
     pub loss: RobustLoss,
     /// Compute the marginal covariance of every point at the solution.
     pub point_covariance: bool,
+    /// With `point_covariance`, only of the first this many points (the rest `None`): each costs three
+    /// solves of the reduced camera system, so many points of no interest (control points) are left out.
+    pub covariance_points: usize,
 }
 
 impl Default for SolverOptions {
@@ -76,6 +79,7 @@ impl Default for SolverOptions {
             min_relative_decrease: 1e-3,
             loss: RobustLoss::Squared,
             point_covariance: false,
+            covariance_points: usize::MAX,
         }
     }
 }
@@ -589,7 +593,11 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         }
     }
 
-    fn covariances(&self, s: &BundleState<M::Camera, M::Global>) -> Vec<Option<Matrix3<f64>>> {
+    fn covariances(
+        &self,
+        s: &BundleState<M::Camera, M::Global>,
+        limit: usize,
+    ) -> Vec<Option<Matrix3<f64>>> {
         let lz = self.linearize(s);
         let n = self.dim();
         let mut s_mat = ProfileMatrix::new(n, &self.st.first);
@@ -601,7 +609,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         let gofs = self.n_cameras * C;
         let mut out = vec![None; self.n_points];
         let mut cols = vec![vec![0.0; n]; 3];
-        for (i, o) in out.iter_mut().enumerate() {
+        for (i, o) in out.iter_mut().enumerate().take(limit) {
             let Some(vinv) = v_inv[i] else { continue };
             for col in cols.iter_mut() {
                 col.fill(0.0);
@@ -799,7 +807,9 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             nu *= 2.0;
         }
     };
-    let point_covariances = opts.point_covariance.then(|| solver.covariances(state));
+    let point_covariances = opts
+        .point_covariance
+        .then(|| solver.covariances(state, opts.covariance_points));
     Ok(SolverSummary {
         initial_cost,
         final_cost: cost,
