@@ -196,3 +196,137 @@ fn conductor_samples_tie_the_keyframes_to_the_curves() {
         assert!(sag(&second, span).abs() < 0.01, "span {span}");
     }
 }
+
+/// The same scene through the ground's real solver (`PipelineSolver`) as stored records: with `[curves]` on the
+/// samples make a second solve (its counters in the summary) whose sags stay within 1 cm; with it off, or
+/// with samples of keyframes that were never stored, the solve is the spacers-only one.
+#[test]
+fn the_pipeline_solves_again_with_the_samples() {
+    use sagscope_companion::ingest::pipeline::PipelineSolver;
+    use sagscope_companion::ingest::solver::SurveySolver;
+    use sagscope_companion::ledger::{Tower, TowerLedger};
+    use sagscope_companion::store::{
+        ConductorSamplesRecord, CurveSampleRecord, DetectionRecord, KeyframeRecord, PoseRecord,
+        SessionHeader, SessionKey, SessionRecord,
+    };
+    use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
+
+    let p = params();
+    let scene = generate(&p);
+    let origin = Geodetic::new(30.5, 114.3, 20.0).unwrap();
+    let frame = LocalFrame::new(origin);
+    let session = SessionRecord {
+        id: 1,
+        key: SessionKey {
+            system_id: 1,
+            component_id: 1,
+            session_uid: 9,
+        },
+        first_seen_unix_ms: 0,
+        header: SessionHeader {
+            session_uid: 9,
+            origin,
+            camera: scene.input.camera,
+            boresight_wxyz: [1.0, 0.0, 0.0, 0.0],
+            model_id: 0,
+            model_version: "test".into(),
+        },
+    };
+    let keyframes: Vec<KeyframeRecord> = scene
+        .input
+        .keyframes
+        .iter()
+        .map(|k| KeyframeRecord {
+            epoch: 1,
+            frame_id: k.seq,
+            capture_time_us: k.capture_time_us,
+            pose: Some(PoseRecord {
+                position_enu_m: k.centre_m,
+                world_from_camera: k.world_from_camera,
+                horizontal_sigma_m: k.sigma_position_m.x,
+                vertical_sigma_m: k.sigma_position_m.z,
+                attitude_sigma_rad: k.sigma_attitude_rad.x,
+                gnss_fix_type: 6,
+            }),
+            detections: k
+                .detections
+                .iter()
+                .map(|d| DetectionRecord {
+                    u_px: d.centroid_px.x,
+                    v_px: d.centroid_px.y,
+                    area_px: f64::from(d.area_px),
+                    score: d.score,
+                    flags: d.flags,
+                })
+                .collect(),
+        })
+        .collect();
+    let records = |epoch| -> Vec<ConductorSamplesRecord> {
+        samples(&scene, &p)
+            .iter()
+            .map(|k| ConductorSamplesRecord {
+                epoch,
+                frame_id: k.seq,
+                samples: k
+                    .samples
+                    .iter()
+                    .map(|s| CurveSampleRecord {
+                        u_px: s.pixel.x,
+                        v_px: s.pixel.y,
+                        column: false,
+                        weight: 1.0,
+                    })
+                    .collect(),
+            })
+            .collect()
+    };
+    let mut solver = PipelineSolver {
+        ledger: TowerLedger {
+            towers: scene
+                .input
+                .ledger
+                .towers
+                .iter()
+                .map(|t| Tower {
+                    id: t.id.clone(),
+                    ground: frame.to_geodetic(&t.ground_m),
+                    attach_heights_m: t.attach_heights_m.clone(),
+                })
+                .collect(),
+        },
+        terrain_csv: None,
+        reference: Default::default(),
+        solve: SolveConfig {
+            refine_boresight: false,
+            ..SolveConfig::default()
+        },
+        span: SpanConfig::default(),
+        curves: CurveConfig {
+            subconductors: 1,
+            sigma_px: 0.5,
+            ..CurveConfig::default()
+        },
+        settings_json: serde_json::json!({}),
+    };
+    let on = solver.solve(&session, &keyframes, &records(1)).unwrap();
+    let c = &on.summary["curve_samples"];
+    println!("{}", on.summary);
+    assert!(
+        c["n_used"].as_f64().unwrap() > 0.9 * c["n_samples"].as_f64().unwrap(),
+        "{c}"
+    );
+    assert_eq!(c["n_kept_in_adjustment"], c["n_used"]);
+    assert_eq!(on.spans.len(), p.spans);
+    for s in &on.spans {
+        assert!((s.sag_m.unwrap() - p.sag_m).abs() < 0.01, "span {}", s.span);
+    }
+    // Samples under another epoch name no stored keyframe: nothing is used, the spacers-only solve stands.
+    let stray = solver.solve(&session, &keyframes, &records(2)).unwrap();
+    assert_eq!(stray.summary["curve_samples"]["n_samples"], 0);
+    solver.curves = CurveConfig::default();
+    let off = solver.solve(&session, &keyframes, &records(1)).unwrap();
+    assert!(off.summary.get("curve_samples").is_none());
+    for (a, b) in off.spans.iter().zip(&stray.spans) {
+        assert_eq!(a.sag_m, b.sag_m);
+    }
+}

@@ -69,6 +69,7 @@ impl SurveySolver for PipelineSolver {
         let mut solution =
             solve_survey(&input, &self.solve).map_err(|e| SolverError(e.to_string()))?;
         let mut reports = self.fit_all(&ledger, &solution, ground.as_ref())?;
+        let mut wall_time_s = solution.stats.wall_time_s;
         // The conductors' curves: a second solve with the samples near the first one's curves.
         let mut curve_stats = None;
         if self.curves.enabled() && !samples.is_empty() {
@@ -94,10 +95,14 @@ impl SurveySolver for PipelineSolver {
             curve_stats = Some(stats);
             if !points.is_empty() {
                 input.control_points = points;
-                match solve_survey(&input, &self.solve) {
-                    Ok(second) => {
-                        reports = self.fit_all(&ledger, &second, ground.as_ref())?;
-                        solution = second;
+                let second = solve_survey(&input, &self.solve)
+                    .map_err(|e| SolverError(e.to_string()))
+                    .and_then(|s| Ok((self.fit_all(&ledger, &s, ground.as_ref())?, s)));
+                match second {
+                    Ok((r, s)) => {
+                        wall_time_s += s.stats.wall_time_s;
+                        reports = r;
+                        solution = s;
                     }
                     Err(e) => {
                         tracing::warn!(error = %e, "the solve with the conductor samples failed; the first one stands");
@@ -111,13 +116,17 @@ impl SurveySolver for PipelineSolver {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(SolveOutcome {
             spans,
-            summary: solve_summary(&solution, curve_stats),
+            summary: solve_summary(&solution, curve_stats, wall_time_s),
         })
     }
 }
 
-/// The counters and costs of a solve, as stored with its solution.
-fn solve_summary(solution: &SurveySolution, curves: Option<CurveStats>) -> serde_json::Value {
+/// The counters and costs of a solve, as stored with its solution (`wall_time_s`: every solve it took).
+fn solve_summary(
+    solution: &SurveySolution,
+    curves: Option<CurveStats>,
+    wall_time_s: f64,
+) -> serde_json::Value {
     let st = &solution.stats;
     let mut summary = serde_json::json!({
         "n_keyframes": st.n_keyframes,
@@ -130,7 +139,7 @@ fn solve_summary(solution: &SurveySolution, curves: Option<CurveStats>) -> serde
         "final_cost": st.final_cost,
         "reprojection_rms_px": st.reprojection_rms_px,
         "variance_factor": st.variance_factor,
-        "wall_time_s": st.wall_time_s,
+        "wall_time_s": wall_time_s,
     });
     if let Some(c) = curves {
         summary["curve_samples"] = serde_json::json!({
