@@ -204,17 +204,15 @@ fn conductor_samples_tie_the_keyframes_to_the_curves() {
 fn the_pipeline_solves_again_with_the_samples() {
     use sagscope_companion::ingest::pipeline::PipelineSolver;
     use sagscope_companion::ingest::solver::SurveySolver;
-    use sagscope_companion::ledger::{Tower, TowerLedger};
     use sagscope_companion::store::{
         ConductorSamplesRecord, CurveSampleRecord, DetectionRecord, KeyframeRecord, PoseRecord,
         SessionHeader, SessionKey, SessionRecord,
     };
-    use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
+    use sagscope_protocol::geodesy::Geodetic;
 
     let p = params();
     let scene = generate(&p);
     let origin = Geodetic::new(30.5, 114.3, 20.0).unwrap();
-    let frame = LocalFrame::new(origin);
     let session = SessionRecord {
         id: 1,
         key: SessionKey {
@@ -281,19 +279,7 @@ fn the_pipeline_solves_again_with_the_samples() {
             .collect()
     };
     let mut solver = PipelineSolver {
-        ledger: TowerLedger {
-            towers: scene
-                .input
-                .ledger
-                .towers
-                .iter()
-                .map(|t| Tower {
-                    id: t.id.clone(),
-                    ground: frame.to_geodetic(&t.ground_m),
-                    attach_heights_m: t.attach_heights_m.clone(),
-                })
-                .collect(),
-        },
+        ledger: geometry_scene::geodetic_ledger(&scene, origin),
         terrain_csv: None,
         reference: Default::default(),
         solve: SolveConfig {

@@ -19,13 +19,13 @@ use geometry_scene::{Scene, SceneParams, generate};
 use nalgebra::Vector3;
 use sagscope_companion::ingest::pipeline::PipelineSolver;
 use sagscope_companion::ingest::solver::SessionSolution;
-use sagscope_companion::ledger::{Tower, TowerLedger};
+use sagscope_companion::ledger::TowerLedger;
 use sagscope_companion::service::{ServiceConfig, SolutionSink, run};
 use sagscope_companion::solve::SolveConfig;
 use sagscope_companion::span::SpanConfig;
 use sagscope_protocol::camera::CameraModel;
 use sagscope_protocol::carrier::{CarrierConfig, SigningKey};
-use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
+use sagscope_protocol::geodesy::Geodetic;
 use sagscope_protocol::link::{Link, MemoryLink};
 use sagscope_protocol::packets::{Detection, Keyframe, Packet, Pose};
 use sagscope_protocol::quantize::PoseAccuracy;
@@ -42,20 +42,7 @@ fn origin() -> Geodetic {
 }
 
 fn ledger(scene: &Scene) -> TowerLedger {
-    let frame = LocalFrame::new(origin());
-    TowerLedger {
-        towers: scene
-            .input
-            .ledger
-            .towers
-            .iter()
-            .map(|t| Tower {
-                id: t.id.clone(),
-                ground: frame.to_geodetic(&t.ground_m),
-                attach_heights_m: t.attach_heights_m.clone(),
-            })
-            .collect(),
-    }
+    geometry_scene::geodetic_ledger(scene, origin())
 }
 
 fn keyframe_packet(kf: &sagscope_companion::solve::Keyframe) -> Packet {

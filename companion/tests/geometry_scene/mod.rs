@@ -6,11 +6,12 @@
 #![allow(dead_code)]
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
-use sagscope_companion::ledger::{LedgerEnu, TowerEnu};
+use sagscope_companion::ledger::{LedgerEnu, Tower, TowerEnu, TowerLedger};
 use sagscope_companion::solve::{
     ControlPoint, Detection, FixType, Keyframe, SurveyInput, detection_flags,
 };
 use sagscope_protocol::camera::CameraModel;
+use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
 
 /// SplitMix64 with Box–Muller: small, seeded, reproducible.
 pub struct Rng(u64);
@@ -365,5 +366,23 @@ pub fn generate(p: &SceneParams) -> Scene {
         truth,
         true_attitudes,
         true_centres,
+    }
+}
+
+/// The scene's ledger as the ground reads it: towers in geodetic coordinates about `origin`.
+pub fn geodetic_ledger(scene: &Scene, origin: Geodetic) -> TowerLedger {
+    let frame = LocalFrame::new(origin);
+    TowerLedger {
+        towers: scene
+            .input
+            .ledger
+            .towers
+            .iter()
+            .map(|t| Tower {
+                id: t.id.clone(),
+                ground: frame.to_geodetic(&t.ground_m),
+                attach_heights_m: t.attach_heights_m.clone(),
+            })
+            .collect(),
     }
 }
