@@ -142,14 +142,10 @@ fn solve_summary(
         "wall_time_s": wall_time_s,
     });
     if let Some(c) = curves {
-        summary["curve_samples"] = serde_json::json!({
-            "n_samples": c.n_samples,
-            "n_used": c.n_used,
-            "n_off_curve": c.n_off_curve,
-            "n_ambiguous": c.n_ambiguous,
-            "n_kept_in_adjustment": st.n_control_observations,
-            "rms_px": st.control_rms_px,
-        });
+        let mut counts = serde_json::to_value(c).unwrap_or_default();
+        counts["n_kept_in_adjustment"] = st.n_control_observations.into();
+        counts["rms_px"] = st.control_rms_px.into();
+        summary["curve_samples"] = counts;
     }
     summary
 }
