@@ -6,9 +6,11 @@ Render the survey's frames with their truth first (the same scenario, seed and o
 
 then
 
-    python training/survey_diagnostics.py poses target/survey/paper/ground.db /tmp/r4k
+    python training/survey_diagnostics.py poses target/survey/paper /tmp/r4k
         the reported camera poses the ground stored against the true ones: mean attitude error about the
-        camera axes (mdeg; camera x is the tilt that moves the spacers' heights) and position error (cm)
+        camera axes (mdeg; camera x is the tilt that moves the spacers' heights) and position error (cm), and
+        the adjusted attitudes of the reports' `poses.csv` against the same (a `ground.db` path instead of the
+        folder: the reported poses only)
     python training/survey_diagnostics.py centroids models/spacer-seg-fp32.onnx /tmp/r4k
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
@@ -19,10 +21,12 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
         every estimated spacer's height error against the nearest true spacer, per span: the mean (the
         span's common shift, what the IMU's bias makes) and the spread about it (what the centroids make)
 
-    python training/survey_diagnostics.py curves target/survey/paper
+    python training/survey_diagnostics.py curves target/survey/paper [RENDER_DIR]
         a survey flown with `--set onboard.conductor_samples=N`: the stored conductor samples against the true
         sub-conductors projected with the reported poses (signed px perpendicular to the nearest one): per
-        keyframe the mean is the pose error the curves see, the scatter about it the samples' noise
+        keyframe the mean is the pose error the curves see, the scatter about it the samples' noise; with the
+        rendered frames of the same seed, the samples of those keyframes against the true poses as well (the
+        sampler's own error, per sub-conductor and by range)
 
 `poses`, `spacers` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
@@ -69,26 +73,48 @@ def table(rows: np.ndarray, n_out: int, columns: list[tuple[str, int]]) -> None:
             print(f"{'out ' if out else 'back'} {span:4d} {m.sum():3d}  {vals}")
 
 
-def poses(db_path: str, render_dir: Path) -> None:
+def _turn_mdeg(true_wxyz, wxyz) -> np.ndarray:
+    """The rotation from the true camera to `wxyz` about the camera axes, mdeg."""
+    d = quat_matrix(*true_wxyz).T @ quat_matrix(*wxyz)
+    return np.degrees(np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / 2) * 1e3
+
+
+def poses(path: str, render_dir: Path) -> None:
+    """Reported − true camera poses per pass and span; given a survey's output folder (its `ground.db` and the
+    reports' `poses.csv`), the adjusted − true attitudes as well, and for both the mean and the RMS about it
+    (the mean is what a boresight takes; the rest moves spacers, camera x most: it tilts their heights)."""
+    p = Path(path)
+    db_path, adjusted = (p / "ground.db", p / "poses.csv") if p.is_dir() else (p, None)
     db = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True)
     reported = {
         r[0]: r[1:]
         for r in db.execute(
             "SELECT capture_time_us, east_m, north_m, up_m, wfc_w, wfc_x, wfc_y, wfc_z FROM keyframes")
     }
+    adj = {}
+    if adjusted is not None and adjusted.exists():
+        a = np.loadtxt(adjusted, delimiter=",", skiprows=1, ndmin=2)
+        adj = {int(r[2]): r[6:10] for r in a}
     rows, n_frames = [], 0
     for fr in frames(render_dir):
         n_frames = max(n_frames, fr["frame"] + 1)
-        r = reported.get(fr["capture_time_us"])
-        if r is None or not fr["spacers"]:
+        t = fr["capture_time_us"]
+        r = reported.get(t)
+        if r is None or not fr["spacers"] or (adj and t not in adj):
             continue
-        d = quat_matrix(*fr["world_from_camera_wxyz"]).T @ quat_matrix(*r[3:])
-        turn = np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / 2
+        turn = _turn_mdeg(fr["world_from_camera_wxyz"], r[3:])
         dp = np.array(r[:3]) - np.array(fr["camera_centre_enu"])
-        rows.append((fr["frame"], main_span(fr), *np.degrees(turn) * 1e3, *(dp * 100)))
-    print("reported − true camera pose: attitude about the camera axes (mdeg), centre (cm)")
-    table(np.array(rows), n_frames // 2,
-          [("att x", 2), ("att y", 3), ("att z", 4), ("E cm", 5), ("N cm", 6), ("U cm", 7)])
+        extra = _turn_mdeg(fr["world_from_camera_wxyz"], adj[t]) if adj else []
+        rows.append((fr["frame"], main_span(fr), *turn, *(dp * 100), *extra))
+    rows = np.array(rows)
+    print("reported − true camera pose: attitude about the camera axes (mdeg), centre (cm)"
+          + ("; adjusted − true attitude (mdeg)" if adj else ""))
+    cols = [("att x", 2), ("att y", 3), ("att z", 4), ("E cm", 5), ("N cm", 6), ("U cm", 7)]
+    if adj:
+        cols += [("adj x", 8), ("adj y", 9), ("adj z", 10)]
+    table(rows, n_frames // 2, cols)
+    for name, i in [c for c in cols if not c[0].endswith("cm")]:
+        print(f"{name}: mean {rows[:, i].mean():+.1f}, RMS about the mean {rows[:, i].std():.1f} mdeg")
 
 
 def centroids(model: str, render_dir: Path) -> None:
@@ -105,6 +131,9 @@ def centroids(model: str, render_dir: Path) -> None:
         if not truth:
             continue
         img = np.asarray(Image.open(render_dir / fr["file"]).convert("RGB"))[None]
+        # the net's strides need sides in multiples of 32 (1080 rows at half resolution are not): edge-pad
+        h, w = img.shape[1:3]
+        img = np.pad(img, ((0, 0), (0, -h % 32), (0, -w % 32), (0, 0)), mode="edge")
         cls, prob = ev.decode(ev.run_logits(sess, img, batch=1))
         dets = [d for d in ev.detections(cls[0], prob[0], 8, 48.0, image=img[0]) if d["kept"] and d["score"] >= 0.8]
         for t in truth:
@@ -178,15 +207,18 @@ def _conductor_samples(db) -> dict:
     return out
 
 
-def curves(out_dir: str, gate_px: float = 3.0) -> None:
+def curves(out_dir: str, render_dir: Path | None = None, gate_px: float = 3.0) -> None:
     """The stored conductor samples against the true sub-conductors projected with the *reported* poses: each
     sample's signed distance perpendicular to the nearest one. Per keyframe the mean of those is what the pose
-    error (attitude bias, boresight, RTK) does to the curves; the scatter about it is the samples' noise."""
+    error (attitude bias, boresight, RTK) does to the curves; the scatter about it is the samples' noise.
+    With `render_dir` (`sagscope-sim render` of the same scenario and seed), the rendered keyframes are
+    measured with their *true* poses as well: what is left is the sampler's own error, per sub-conductor
+    (0–3: upper left, upper right, lower right, lower left, as `curves::bundle_offsets`) and by range."""
     d = Path(out_dir)
     truth = json.loads((d / "truth.json").read_text())
     db = sqlite3.connect(f"file:{d / 'ground.db'}?mode=ro", uri=True)
     cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
-    wires = []
+    wires = []  # (sub-conductor index, ENU polyline)
     for span in truth["spans"]:
         for ph in span["phases"]:
             a, b = np.array(ph["attach_a_enu"]), np.array(ph["attach_b_enu"])
@@ -196,9 +228,35 @@ def curves(out_dir: str, gate_px: float = 3.0) -> None:
             c, x0, z0 = ph["catenary_parameter_m"], ph["low_point_x_m"], ph["low_point_enu"][2]
             centre = np.stack([a[0] + u[0] * x, a[1] + u[1] * x, z0 + c * (np.cosh((x - x0) / c) - 1)], 1)
             h = ph["bundle_spacing_m"] / 2
-            for dr, du in [(-h, h), (h, h), (h, -h), (-h, -h)][: ph["subconductors"]]:
-                wires.append(centre + dr * right + du * np.array([0.0, 0.0, 1.0]))
+            for j, (dr, du) in enumerate([(-h, h), (h, h), (h, -h), (-h, -h)][: ph["subconductors"]]):
+                wires.append((j, centre + dr * right + du * np.array([0.0, 0.0, 1.0])))
     samples = _conductor_samples(db)
+
+    def residuals(pts: np.ndarray, rot: np.ndarray, centre: np.ndarray):
+        """Per sample: distance to the nearest projected sub-conductor, the signed offset along its normal
+        (turned to +u), that sub-conductor's index and its range (m); None when no wire is in view."""
+        segs, meta = [], []
+        for j, w in wires:
+            uv, ok = _project(cam, centre, rot, w)
+            both = ok[:-1] & ok[1:]
+            segs.append(np.stack([uv[:-1][both], uv[1:][both]], 1))
+            rng = np.linalg.norm(w[:-1][both] - centre, axis=1)
+            meta.append(np.stack([np.full(both.sum(), j), rng], 1))
+        segs, meta = np.concatenate(segs), np.concatenate(meta)
+        if len(segs) == 0 or len(pts) == 0:
+            return None
+        p0, dv = segs[:, 0], segs[:, 1] - segs[:, 0]
+        len2 = np.maximum((dv ** 2).sum(1), 1e-12)
+        t = np.clip(((pts[:, None, :] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
+        e_vec = pts[:, None, :] - (p0[None] + t[..., None] * dv[None])
+        dist = np.linalg.norm(e_vec, axis=2)
+        k = dist.argmin(1)
+        tang = dv[k] / np.sqrt(len2[k])[:, None]
+        normal = np.stack([tang[:, 1], -tang[:, 0]], 1)
+        normal *= np.where(normal[:, 0] < 0, -1.0, 1.0)[:, None]
+        i = np.arange(len(pts))
+        return dist[i, k], (e_vec[i, k] * normal).sum(1), meta[k, 0], meta[k, 1]
+
     rows = db.execute("SELECT s.epoch, k.frame_id, k.capture_time_us, k.east_m, k.north_m, k.up_m, "
                       "k.wfc_w, k.wfc_x, k.wfc_y, k.wfc_z FROM keyframes k JOIN streams s ON k.stream_id = s.id "
                       "WHERE k.pose_valid = 1 ORDER BY k.capture_time_us").fetchall()
@@ -208,31 +266,14 @@ def curves(out_dir: str, gate_px: float = 3.0) -> None:
         if pts is None:
             continue
         n_all += len(pts)
-        rot, centre = quat_matrix(*q), np.array([e, n, up])
-        segs = []
-        for w in wires:
-            uv, ok = _project(cam, centre, rot, w)
-            both = ok[:-1] & ok[1:]
-            segs.append(np.stack([uv[:-1][both], uv[1:][both]], 1))
-        segs = np.concatenate(segs) if segs else np.zeros((0, 2, 2))
-        if len(segs) == 0:
+        r = residuals(pts, quat_matrix(*q), np.array([e, n, up]))
+        if r is None:
             continue
-        p0, dv = segs[:, 0], segs[:, 1] - segs[:, 0]
-        len2 = np.maximum((dv ** 2).sum(1), 1e-12)
-        t = np.clip(((pts[:, None, :] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
-        e_vec = pts[:, None, :] - (p0[None] + t[..., None] * dv[None])
-        dist = np.linalg.norm(e_vec, axis=2)
-        k = dist.argmin(1)
-        near = dist[np.arange(len(pts)), k] <= gate_px
+        near = r[0] <= gate_px
         if near.sum() < 5:
             continue
-        # signed: along the nearest segment's normal turned to +u (the wires run down the image)
-        tang = dv[k] / np.sqrt(len2[k])[:, None]
-        normal = np.stack([tang[:, 1], -tang[:, 0]], 1)
-        normal *= np.where(normal[:, 0] < 0, -1.0, 1.0)[:, None]
-        r = (e_vec[np.arange(len(pts)), k] * normal).sum(1)[near]
-        resid += list(r)
-        per_kf.append((t_us, r.mean(), r.std(), near.sum()))
+        resid += list(r[1][near])
+        per_kf.append((t_us, r[1][near].mean(), r[1][near].std(), near.sum()))
     a = np.array(per_kf)
     means = a[:, 1]
     half = len(a) // 2
@@ -244,11 +285,35 @@ def curves(out_dir: str, gate_px: float = 3.0) -> None:
     print(f"per keyframe mean r (the pose error seen across the curves): RMS {np.sqrt(np.mean(means ** 2)):.2f} px, "
           f"mean {means.mean():+.2f} px, out / back {means[:half].mean():+.2f} / {means[half:].mean():+.2f} px, "
           f"lag-1 autocorrelation {lag1:.2f}")
+    if render_dir is None:
+        return
+    by_time = {r[2]: r for r in rows}
+    near_rows, n_true = [], 0
+    for fr in frames(render_dir):
+        r = by_time.get(fr["capture_time_us"])
+        pts = samples.get((r[0], r[1])) if r is not None else None
+        if pts is None:
+            continue
+        n_true += len(pts)
+        res = residuals(pts, quat_matrix(*fr["world_from_camera_wxyz"]), np.array(fr["camera_centre_enu"]))
+        if res is not None:
+            near_rows += [v for v in zip(*res) if v[0] <= gate_px]
+    b = np.array(near_rows)
+    print(f"with the true poses of {render_dir}: {len(b)} of {n_true} samples within {gate_px} px "
+          f"({len(b) / max(n_true, 1):.1%}), median |r| {np.median(b[:, 0]):.2f} px, mean signed {b[:, 1].mean():+.3f} px")
+    print("  by sub-conductor: " + "; ".join(
+        f"{j} n={m.sum()} {b[m, 1].mean():+.2f} ± {b[m, 1].std():.2f} px" for j in range(4)
+        for m in [b[:, 2] == j] if m.any()))
+    print("  by range: " + "; ".join(
+        f"{lo}-{hi} m n={m.sum()} {b[m, 1].mean():+.2f} ± {b[m, 1].std():.2f} px"
+        for lo, hi in [(0, 30), (30, 45), (45, 70), (70, 1000)] for m in [(b[:, 3] >= lo) & (b[:, 3] < hi)] if m.any()))
 
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] in ("spacers", "curves"):
         {"spacers": spacers, "curves": curves}[sys.argv[1]](sys.argv[2])
+    elif len(sys.argv) == 4 and sys.argv[1] == "curves":
+        curves(sys.argv[2], Path(sys.argv[3]))
     elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids"):
         {"poses": poses, "centroids": centroids}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
     else:

@@ -215,6 +215,43 @@ async fn pipeline_solver_in_the_service_loop_reads_out_every_span() {
         assert_eq!(s.true_sag_m, Some(TRUE_SAG_M));
     }
 
+    // The adjusted poses (the reports' poses.csv): one per keyframe of the adjustment (those that see a
+    // spacer track) under its store key, in capture order, nearer the truth than the reported ones.
+    let poses = &last.outcome.poses;
+    assert!(
+        poses.len() * 4 >= n_kf && poses.len() <= n_kf,
+        "{} poses of {n_kf}",
+        poses.len()
+    );
+    assert!(
+        poses
+            .windows(2)
+            .all(|w| w[0].capture_time_us < w[1].capture_time_us)
+    );
+    let (mut reported_sq, mut adjusted_sq, mut centre_sq) = (0.0, 0.0, 0.0);
+    for p in poses {
+        let seq = p.frame_id as usize;
+        let kf = &scene.input.keyframes[seq];
+        assert_eq!(
+            (kf.seq, kf.capture_time_us),
+            (p.frame_id, p.capture_time_us)
+        );
+        let truth = &scene.true_attitudes[seq];
+        reported_sq += kf.world_from_camera.angle_to(truth).powi(2);
+        adjusted_sq += p.world_from_camera.angle_to(truth).powi(2);
+        centre_sq += (p.centre_enu_m - scene.true_centres[seq]).norm_squared();
+    }
+    let rms = |s: f64| (s / poses.len() as f64).sqrt();
+    println!(
+        "adjusted poses: {} of {n_kf}; attitude error RMS {:.4}° reported, {:.4}° adjusted; centre error RMS {:.3} m",
+        poses.len(),
+        rms(reported_sq).to_degrees(),
+        rms(adjusted_sq).to_degrees(),
+        rms(centre_sq)
+    );
+    assert!(rms(adjusted_sq) < rms(reported_sq));
+    assert!(rms(centre_sq) < 0.05);
+
     // Latency: last observation of a span → first published solution that contains that keyframe and
     // reads the span out (both phases ok).
     for (&span, &i_last) in &last_obs {

@@ -54,6 +54,7 @@ impl SurveySolver for CountingSolver {
                 }),
             }],
             summary: serde_json::json!({"n_keyframes": keyframes.len()}),
+            poses: Vec::new(),
         })
     }
 }

@@ -101,10 +101,10 @@ fn survey() -> SurveyReport {
 fn all_report_files_validate() {
     let dir = tempfile::tempdir().unwrap();
     let rep = survey();
-    let paths = report::write_all(dir.path(), &rep).unwrap();
+    let paths = report::write_all(dir.path(), &rep, &[]).unwrap();
     if let Ok(keep) = std::env::var("SAGSCOPE_KEEP_REPORT") {
         // For looking at the pictures: SAGSCOPE_KEEP_REPORT=/tmp/report cargo test --test report_files
-        report::write_all(std::path::Path::new(&keep), &rep).unwrap();
+        report::write_all(std::path::Path::new(&keep), &rep, &[]).unwrap();
     }
 
     // JSON: parses back into the schema types, with the same content.
@@ -200,6 +200,7 @@ fn all_report_files_validate() {
     assert_eq!(lines_seen, 2);
 
     // SVG: well-formed XML with an <svg> root, one file per span, and the sag written on it.
+    assert!(paths.poses.is_none(), "no poses, no poses.csv");
     assert_eq!(paths.svgs.len(), 2);
     for (p, s) in paths.svgs.iter().zip(&rep.spans) {
         let svg = std::fs::read_to_string(p).unwrap();
@@ -251,7 +252,7 @@ fn reports_without_origin_or_fits_still_write() {
         true_sag_m: None,
         result: empty,
     });
-    let paths = report::write_all(dir.path(), &rep).unwrap();
+    let paths = report::write_all(dir.path(), &rep, &[]).unwrap();
     assert!(paths.geojson.is_none(), "no origin, no GeoJSON");
     let back = json::from_json(&std::fs::read_to_string(&paths.json).unwrap()).unwrap();
     assert_eq!(back.spans[2].result.sag_m, None);

@@ -146,4 +146,30 @@ fn smoke_survey_with_loss_and_a_ground_restart() {
         );
         assert_eq!(a.n_spacers, b.n_spacers);
     }
+    // And the adjusted camera poses of the reports are the same keyframes, within a millimetre.
+    let poses = |run: &str| -> Vec<Vec<f64>> {
+        let text =
+            std::fs::read_to_string(dir.path().join(run).join("poses.csv")).expect("poses.csv");
+        let mut lines = text.lines();
+        assert_eq!(
+            lines.next(),
+            Some(sagscope_companion::report::poses::HEADER)
+        );
+        lines
+            .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+            .collect()
+    };
+    let (pa, pb) = (poses("plain"), poses("restarted"));
+    assert!(!pa.is_empty());
+    assert_eq!(pa.len(), pb.len());
+    for (a, b) in pa.iter().zip(&pb) {
+        assert_eq!(a[..3], b[..3], "the same keyframe");
+        assert!(
+            a[3..6]
+                .iter()
+                .zip(&b[3..6])
+                .all(|(x, y)| (x - y).abs() <= 1e-3),
+            "{a:?} vs {b:?}"
+        );
+    }
 }

@@ -49,7 +49,7 @@ struct SolveArgs {
     /// Settings file (TOML, see the config module).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Reports (report.json, spans.csv, spans.geojson, profiles) go here.
+    /// Reports (report.json, spans.csv, spans.geojson, profiles, poses.csv) go here.
     #[arg(long)]
     out: PathBuf,
 }
@@ -230,7 +230,7 @@ fn write_reports(out: &Path, solutions: &[SessionSolution]) -> Result<()> {
             Some(s.session.header.origin),
             span_reports(&s.outcome.spans),
         );
-        write_all(&dir, &report)
+        write_all(&dir, &report, &s.outcome.poses)
             .with_context(|| format!("writing reports to {}", dir.display()))?;
         tracing::info!("reports written to {}", dir.display());
     }

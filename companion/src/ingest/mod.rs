@@ -17,3 +17,4 @@ pub mod survey;
 pub mod transport;
 
 pub use self::core::{IngestCore, IngestCounters, SenderId};
+pub use self::solver::AdjustedPose;

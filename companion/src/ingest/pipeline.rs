@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2};
 use sagscope_protocol::geodesy::LocalFrame;
 
-use super::solver::{SolveOutcome, SolverError, SurveySolver};
-use super::survey::{solve_curve_samples, solve_keyframes};
+use super::solver::{AdjustedPose, SolveOutcome, SolverError, SurveySolver};
+use super::survey::{solve_curve_samples, solve_keyframes, solve_seqs};
 use crate::curves::{CurveConfig, CurveStats, PhaseCurve, control_points};
 use crate::ledger::{LedgerEnu, TowerLedger};
 use crate::report::SpanReport;
@@ -117,8 +117,31 @@ impl SurveySolver for PipelineSolver {
         Ok(SolveOutcome {
             spans,
             summary: solve_summary(&solution, curve_stats, wall_time_s),
+            poses: adjusted_poses(keyframes, &solution),
         })
     }
+}
+
+/// The refined poses of a solution under their keyframes' store keys, in capture order.
+fn adjusted_poses(keyframes: &[KeyframeRecord], solution: &SurveySolution) -> Vec<AdjustedPose> {
+    let by_seq: std::collections::HashMap<u32, &KeyframeRecord> =
+        solve_seqs(keyframes).into_iter().zip(keyframes).collect();
+    let mut poses: Vec<AdjustedPose> = solution
+        .poses
+        .iter()
+        .filter_map(|p| {
+            let k = by_seq.get(&p.seq)?;
+            Some(AdjustedPose {
+                epoch: k.epoch,
+                frame_id: k.frame_id,
+                capture_time_us: k.capture_time_us,
+                centre_enu_m: p.centre_m,
+                world_from_camera: p.world_from_camera,
+            })
+        })
+        .collect();
+    poses.sort_by_key(|p| (p.capture_time_us, p.epoch, p.frame_id));
+    poses
 }
 
 /// The counters and costs of a solve, as stored with its solution (`wall_time_s`: every solve it took).

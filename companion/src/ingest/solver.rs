@@ -1,6 +1,8 @@
 //! The solve step of the ground loop, behind a small trait so the service and replay drive any solver:
 //! the real one (geometry + span fit) or a test double.
 
+use nalgebra::{UnitQuaternion, Vector3};
+
 use crate::store::{
     ConductorSamplesRecord, KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store, StoreError,
 };
@@ -12,6 +14,24 @@ pub struct SolveOutcome {
     pub spans: Vec<SpanRecord>,
     /// Free-form counters and costs of the solve (stored with the solution).
     pub summary: serde_json::Value,
+    /// The adjusted camera pose of every keyframe the adjustment used, in capture order (`poses.csv` of the
+    /// reports; not stored: a replay of the database makes them again).
+    pub poses: Vec<AdjustedPose>,
+}
+
+/// One keyframe's camera pose after the bundle adjustment: the exterior orientation the sags were measured
+/// with (reported pose, boresight and, where modelled, the attitude bias corrected).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdjustedPose {
+    /// The onboard's stream epoch and frame id (the keyframe's key in the store).
+    pub epoch: u16,
+    pub frame_id: u32,
+    /// Capture time, µs of the onboard's clock.
+    pub capture_time_us: u64,
+    /// Camera centre, ENU metres about the session's origin.
+    pub centre_enu_m: Vector3<f64>,
+    /// `world (ENU) ← camera` (camera axes: x right, y down, z along the optical axis).
+    pub world_from_camera: UnitQuaternion<f64>,
 }
 
 /// A solve failure that is not the store's: reported, stored nowhere, retried on the next update.

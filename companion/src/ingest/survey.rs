@@ -10,7 +10,7 @@ use crate::store::{ConductorSamplesRecord, KeyframeRecord};
 
 /// The solve's `seq` of each stored keyframe: the onboard frame id when those are unique in the session (the
 /// usual case), else the position in capture order, so it is always unique.
-fn solve_seqs(records: &[KeyframeRecord]) -> Vec<u32> {
+pub(crate) fn solve_seqs(records: &[KeyframeRecord]) -> Vec<u32> {
     let mut ids: Vec<u32> = records.iter().map(|k| k.frame_id).collect();
     ids.sort_unstable();
     let unique = ids.windows(2).all(|w| w[0] != w[1]);

@@ -1,5 +1,6 @@
 //! Survey reports: JSON (full detail), `spans.csv` (one row per span and phase, contract 4, like the paper's
-//! Table 7), GeoJSON (spans and spacers for GIS) and one SVG profile plot per span.
+//! Table 7), GeoJSON (spans and spacers for GIS), one SVG profile plot per span and `poses.csv` (the adjusted
+//! camera poses, [`poses`]).
 //!
 //! The caller (live service at the end of a survey, or `sagscope-ground replay`) builds a [`SurveyReport`] from
 //! the span results and calls [`write_all`]. The JSON schema is documented in [`json`].
@@ -7,6 +8,7 @@
 pub mod csv;
 pub mod geojson;
 pub mod json;
+pub mod poses;
 pub mod svg;
 
 use std::path::{Path, PathBuf};
@@ -14,6 +16,7 @@ use std::path::{Path, PathBuf};
 use sagscope_protocol::geodesy::Geodetic;
 use serde::{Deserialize, Serialize};
 
+use crate::ingest::AdjustedPose;
 use crate::span::SpanResult;
 
 /// Version of the JSON schema written by this code.
@@ -103,6 +106,8 @@ pub struct ReportPaths {
     pub geojson: Option<PathBuf>,
     /// One SVG per span and phase.
     pub svgs: Vec<PathBuf>,
+    /// `poses.csv`, when there are poses.
+    pub poses: Option<PathBuf>,
 }
 
 /// Why a report could not be written.
@@ -135,8 +140,12 @@ pub enum ReportError {
 }
 
 /// Write all reports into `dir` (created if missing): `report.json`, `spans.csv`, `spans.geojson` (when the
-/// report has an origin) and `profile_sNN_PHASE.svg` per span and phase.
-pub fn write_all(dir: &Path, report: &SurveyReport) -> Result<ReportPaths, ReportError> {
+/// report has an origin), `profile_sNN_PHASE.svg` per span and phase, and `poses.csv` when `poses` has any.
+pub fn write_all(
+    dir: &Path,
+    report: &SurveyReport,
+    poses: &[AdjustedPose],
+) -> Result<ReportPaths, ReportError> {
     std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
         path: dir.to_owned(),
         source,
@@ -160,11 +169,17 @@ pub fn write_all(dir: &Path, report: &SurveyReport) -> Result<ReportPaths, Repor
         svg::write_profile(&p, s)?;
         svgs.push(p);
     }
+    let poses = if poses.is_empty() {
+        None
+    } else {
+        Some(self::poses::write(dir, poses)?)
+    };
     Ok(ReportPaths {
         json,
         csv,
         geojson,
         svgs,
+        poses,
     })
 }
 

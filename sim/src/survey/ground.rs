@@ -1,7 +1,7 @@
 //! `sagscope-sim ground serve …`: the ground program, reached by re-executing the sim binary. The
 //! arguments are those of contract 6 (`sagscope-ground serve`); the work is the companion library's
 //! [`service::run`] with its [`PipelineSolver`], then one final solve of every stored session and the
-//! reports ([`report::write_all`]: `report.json`, `spans.csv`, GeoJSON, SVG profiles) in `--out`.
+//! reports ([`report::write_all`]: `report.json`, `spans.csv`, GeoJSON, SVG profiles, `poses.csv`) in `--out`.
 //!
 //! The service stops when `stop` is set; as a subcommand that happens when stdin reaches end-of-file (the
 //! survey runner closes it), so the stop is clean and portable. A `kill -9` instead loses nothing that was
@@ -173,7 +173,7 @@ pub fn run_ground(args: &GroundArgs, stop: Arc<AtomicBool>) -> Result<GroundOutc
             Some(last.session.header.origin),
             spans,
         );
-        paths = Some(report::write_all(&args.out, &rep)?);
+        paths = Some(report::write_all(&args.out, &rep, &last.outcome.poses)?);
     }
     Ok(GroundOutcome {
         solutions: outcome.solutions,
