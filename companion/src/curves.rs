@@ -8,7 +8,9 @@
 //! point nearest the sample, free to slide along the conductor (σ [`CurveConfig::sigma_along_m`]) and held
 //! across it to the first solve's curve within [`CurveConfig::sigma_across_m`], seen once at the sample's
 //! pixel. A second solve with those control points ties every keyframe that sees a conductor — not only the
-//! few that see a spacer at a time — to the conductors' curves (`docs/accuracy.md`, session 21).
+//! few that see a spacer at a time — to the conductors' curves (`docs/accuracy.md`, session 21). It holds
+//! their yaw and roll; it does not hold their tilt, which is what moves the spacers' heights, not even with
+//! the true curves in place of the first solve's (session 22), so it is off by default.
 //!
 //! Samples near two curves (sub-conductors that project within a few pixels of each other, ground wires and
 //! roof edges near a conductor) are left out; sub-conductors that project onto each other within

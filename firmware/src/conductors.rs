@@ -2,10 +2,12 @@
 //! scan line of the output grid.
 //!
 //! Why: a spacer track cannot see the IMU's slowly varying attitude bias, while the conductors are in
-//! every keyframe; observed as image curves they tie each keyframe's attitude to the span's curve
-//! (`training/curve_observability.py`, docs/accuracy.md session 20: with the spacers, 1.3–1.7× less σ on a
-//! paper span's sag at the scenario's lateral offset, about 2× at 5 m). A curve has no position along
-//! itself, so a sample is only a point the conductor passes through; the ground measures its distance
+//! every keyframe; observed as image curves they were to tie each keyframe's attitude to the span's curve
+//! (`training/curve_observability.py`, docs/accuracy.md session 20). Measured since (session 22): they hold
+//! a keyframe's yaw, not the tilt that moves the spacers' heights (a pitch slides a conductor's nearly
+//! vertical image along itself), even against the true curves; what they may give is the sag itself, read
+//! from the curve's shape (`training/curve_sag.py`), which is not yet reliable. A curve has no position
+//! along itself, so a sample is only a point the conductor passes through; the ground measures its distance
 //! perpendicular to the projected curve.
 //!
 //! How: every `scan_step_cells`-th row of output cells is scanned for runs of cells with
