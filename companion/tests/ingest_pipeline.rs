@@ -215,13 +215,27 @@ async fn pipeline_solver_in_the_service_loop_reads_out_every_span() {
         assert_eq!(s.true_sag_m, Some(TRUE_SAG_M));
     }
 
-    // The adjusted poses (the reports' poses.csv): one per keyframe of the adjustment (those that see a
-    // spacer track) under its store key, in capture order, nearer the truth than the reported ones.
+    // The adjusted poses (the reports' poses.csv): one per keyframe of the adjustment — those that see a
+    // spacer track, so only keyframes with a detection (measured: 108 of the 182 with one; the rest hold only
+    // detections the association leaves out) — under its store key, in capture order, nearer the truth than
+    // the reported ones.
     let poses = &last.outcome.poses;
+    let detected: std::collections::BTreeSet<u32> = scene
+        .input
+        .keyframes
+        .iter()
+        .filter(|k| !k.detections.is_empty())
+        .map(|k| k.seq)
+        .collect();
     assert!(
-        poses.len() * 4 >= n_kf && poses.len() <= n_kf,
-        "{} poses of {n_kf}",
-        poses.len()
+        poses.iter().all(|p| detected.contains(&p.frame_id)),
+        "a pose of a keyframe without a detection"
+    );
+    assert!(
+        poses.len() * 2 >= detected.len(),
+        "{} poses of {} keyframes with a detection",
+        poses.len(),
+        detected.len()
     );
     assert!(
         poses
@@ -249,7 +263,8 @@ async fn pipeline_solver_in_the_service_loop_reads_out_every_span() {
         rms(adjusted_sq).to_degrees(),
         rms(centre_sq)
     );
-    assert!(rms(adjusted_sq) < rms(reported_sq));
+    // Measured 0.049° against 0.707° reported (the scene's boresight is in the reported poses).
+    assert!(rms(adjusted_sq) < 0.1f64.to_radians() && rms(reported_sq) > 0.5f64.to_radians());
     assert!(rms(centre_sq) < 0.05);
 
     // Latency: last observation of a span → first published solution that contains that keyframe and

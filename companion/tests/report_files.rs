@@ -101,10 +101,17 @@ fn survey() -> SurveyReport {
 fn all_report_files_validate() {
     let dir = tempfile::tempdir().unwrap();
     let rep = survey();
-    let paths = report::write_all(dir.path(), &rep, &[]).unwrap();
+    let pose = sagscope_companion::ingest::AdjustedPose {
+        epoch: 3,
+        frame_id: 41,
+        capture_time_us: 41_000_000,
+        centre_enu_m: nalgebra::Vector3::new(10.0, -4.0, 45.0),
+        world_from_camera: nalgebra::UnitQuaternion::identity(),
+    };
+    let paths = report::write_all(dir.path(), &rep, &[pose]).unwrap();
     if let Ok(keep) = std::env::var("SAGSCOPE_KEEP_REPORT") {
         // For looking at the pictures: SAGSCOPE_KEEP_REPORT=/tmp/report cargo test --test report_files
-        report::write_all(std::path::Path::new(&keep), &rep, &[]).unwrap();
+        report::write_all(std::path::Path::new(&keep), &rep, &[pose]).unwrap();
     }
 
     // JSON: parses back into the schema types, with the same content.
@@ -199,8 +206,16 @@ fn all_report_files_validate() {
     }
     assert_eq!(lines_seen, 2);
 
+    // poses.csv: the header and the one pose.
+    let poses = std::fs::read_to_string(paths.poses.as_ref().expect("poses.csv")).unwrap();
+    let lines: Vec<&str> = poses.lines().collect();
+    assert_eq!(lines[0], report::poses::HEADER);
+    assert_eq!(
+        lines[1..],
+        ["3,41,41000000,10.000,-4.000,45.000,1.000000000,0.000000000,0.000000000,0.000000000"]
+    );
+
     // SVG: well-formed XML with an <svg> root, one file per span, and the sag written on it.
-    assert!(paths.poses.is_none(), "no poses, no poses.csv");
     assert_eq!(paths.svgs.len(), 2);
     for (p, s) in paths.svgs.iter().zip(&rep.spans) {
         let svg = std::fs::read_to_string(p).unwrap();
@@ -254,6 +269,7 @@ fn reports_without_origin_or_fits_still_write() {
     });
     let paths = report::write_all(dir.path(), &rep, &[]).unwrap();
     assert!(paths.geojson.is_none(), "no origin, no GeoJSON");
+    assert!(paths.poses.is_none(), "no poses, no poses.csv");
     let back = json::from_json(&std::fs::read_to_string(&paths.json).unwrap()).unwrap();
     assert_eq!(back.spans[2].result.sag_m, None);
     let csv = std::fs::read_to_string(&paths.csv).unwrap();
