@@ -37,15 +37,15 @@ CUT_PX = 1.5
 CLEARANCE_M = 15.0
 
 
-def nearest(uv: np.ndarray, ok: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Distance of each of `pts` from the projected polyline `uv` (its in-view segments)."""
-    both = ok[:-1] & ok[1:]
-    if not both.any():
-        return np.full(len(pts), np.inf)
-    p0, dv = uv[:-1][both], uv[1:][both] - uv[:-1][both]
-    len2 = np.maximum((dv ** 2).sum(1), 1e-12)
-    t = np.clip(((pts[:, None] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
-    return np.linalg.norm(pts[:, None] - (p0[None] + t[..., None] * dv[None]), axis=2).min(1)
+def distances(cam: dict, rot: np.ndarray, centre: np.ndarray, wires: list[np.ndarray],
+              pts: np.ndarray) -> np.ndarray:
+    """Distance of each of `pts` from each projected wire (wires × points; inf for a wire out of view)."""
+    out = np.full((len(wires), len(pts)), np.inf)
+    for j, w in enumerate(wires):
+        o = sd.segment_offsets(*sd._project(cam, centre, rot, w), pts)
+        if o is not None:
+            out[j] = np.linalg.norm(o[0], axis=2).min(1)
+    return out
 
 
 def main(rec: Path, rep: Path) -> None:
@@ -70,36 +70,38 @@ def main(rec: Path, rep: Path) -> None:
         drop = chord - (z0 + c * (np.cosh((x - x0) / c) - 1))
         d_true = ph["sag_m"]
         d_spacers = d_true * (1 + spacer_err[span["span"]] / 100)
-        h = ph["bundle_spacing_m"] / 2
-        offsets = [(-h, h), (h, h), (h, -h), (-h, -h)][: ph["subconductors"]]
+        offsets = sd.bundle_offsets(ph)
 
         def wires(d: float) -> list[np.ndarray]:
             centre = np.stack([a[0] + u[0] * x, a[1] + u[1] * x, chord - drop * (d / d_true)], 1)
             return [centre + dr * right + du * np.array([0.0, 0.0, 1.0]) for dr, du in offsets]
 
         along = (poses[:, 3:5] - a[:2]) @ u
-        assoc = []  # (rotation, centre, pixel, sub-conductor)
+        assoc = []  # per keyframe: (rotation, centre, its associated pixels, their sub-conductors)
         for pr in poses[(along > -60) & (along < length)]:
             pts = samples.get((int(pr[0]), int(pr[1])))
             if pts is None or len(pts) == 0:
                 continue
             rot, centre = sd.quat_matrix(*pr[6:10]), pr[3:6]
-            dist = np.array([nearest(*sd._project(cam, centre, rot, w), pts) for w in wires(d_spacers)])
+            dist = distances(cam, rot, centre, wires(d_spacers), pts)
             order = np.sort(dist, 0)
             second = order[1] if len(order) > 1 else np.full(len(pts), np.inf)
-            for i in np.nonzero((order[0] <= GATE_PX) & (second > order[0] + AMBIGUITY_PX))[0]:
-                assoc.append((rot, centre, pts[i], int(dist[:, i].argmin())))
-        if len(assoc) < 20:
+            keep = (order[0] <= GATE_PX) & (second > order[0] + AMBIGUITY_PX)
+            if keep.any():
+                assoc.append((rot, centre, pts[keep], dist[:, keep].argmin(0)))
+        n_samples = sum(len(a[2]) for a in assoc)
+        if n_samples < 20:
             continue
         grid = d_spacers * (1 + np.arange(-0.03, 0.0301, 0.0005))
         cost = []
         for d in grid:
             ws = wires(d)
-            r = np.array([nearest(*sd._project(cam, ce, ro, ws[k]), p[None])[0] for ro, ce, p, k in assoc])
+            # each keyframe's wires projected once, each sample's distance to its own sub-conductor
+            r = np.concatenate([distances(cam, ro, ce, ws, p)[k, np.arange(len(p))] for ro, ce, p, k in assoc])
             cost.append(np.sum(np.minimum(r, CUT_PX) ** 2))
         e_curves = 100 * (grid[int(np.argmin(cost))] - d_true) / d_true
-        rows.append((span["span"], len(assoc), e_curves, spacer_err[span["span"]]))
-        print(f"span {span['span']:2d}: {len(assoc):5d} samples; sag error from the curves {e_curves:+.2f} %, "
+        rows.append((span["span"], n_samples, e_curves, spacer_err[span["span"]]))
+        print(f"span {span['span']:2d}: {n_samples:5d} samples; sag error from the curves {e_curves:+.2f} %, "
               f"from the spacers {spacer_err[span['span']]:+.2f} %")
     r = np.array(rows)
     print(f"RMS: curves {np.sqrt(np.mean(r[:, 2] ** 2)):.2f} %, spacers {np.sqrt(np.mean(r[:, 3] ** 2)):.2f} %; "

@@ -184,6 +184,33 @@ def _project(cam: dict, centre: np.ndarray, rot: np.ndarray, pts: np.ndarray):
     return np.stack([u, v], 1), ok
 
 
+def bundle_offsets(phase: dict) -> list[tuple[float, float]]:
+    """A truth phase's sub-conductors about the bundle centre, (right, up) metres: the layout of the ground's
+    and the sim's `curves::bundle_offsets` (twin side by side, quad a square with horizontal sides, six on a
+    circle of radius `bundle_spacing_m`, else one conductor at the centre)."""
+    n, s = phase["subconductors"], phase["bundle_spacing_m"]
+    h = s / 2
+    if n == 2:
+        return [(-h, 0.0), (h, 0.0)]
+    if n == 4:
+        return [(-h, h), (h, h), (h, -h), (-h, -h)]
+    if n == 6:
+        return [(s * np.cos(a), s * np.sin(a)) for a in np.arange(6) * np.pi / 3]
+    return [(0.0, 0.0)]
+
+
+def segment_offsets(uv: np.ndarray, ok: np.ndarray, pts: np.ndarray):
+    """Each of `pts` minus its nearest point on each in-view segment of the projected polyline `uv`
+    (N × M × 2), and the segments' unit directions (M × 2); `None` when no segment is in view."""
+    both = ok[:-1] & ok[1:]
+    if not both.any():
+        return None
+    p0, dv = uv[:-1][both], uv[1:][both] - uv[:-1][both]
+    len2 = np.maximum((dv ** 2).sum(1), 1e-12)
+    t = np.clip(((pts[:, None, :] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
+    return pts[:, None, :] - (p0[None] + t[..., None] * dv[None]), dv / np.sqrt(len2)[:, None]
+
+
 def _conductor_samples(db) -> dict:
     """(epoch, frame_id) → N×2 sample pixels, decoded from the stored `Conductors` packets."""
     out = {}
@@ -227,31 +254,30 @@ def curves(out_dir: str, render_dir: Path | None = None, gate_px: float = 3.0) -
             x = np.arange(0.0, ph["span_m"] + 0.25, 0.5)
             c, x0, z0 = ph["catenary_parameter_m"], ph["low_point_x_m"], ph["low_point_enu"][2]
             centre = np.stack([a[0] + u[0] * x, a[1] + u[1] * x, z0 + c * (np.cosh((x - x0) / c) - 1)], 1)
-            h = ph["bundle_spacing_m"] / 2
-            for j, (dr, du) in enumerate([(-h, h), (h, h), (h, -h), (-h, -h)][: ph["subconductors"]]):
+            for j, (dr, du) in enumerate(bundle_offsets(ph)):
                 wires.append((j, centre + dr * right + du * np.array([0.0, 0.0, 1.0])))
     samples = _conductor_samples(db)
 
     def residuals(pts: np.ndarray, rot: np.ndarray, centre: np.ndarray):
         """Per sample: distance to the nearest projected sub-conductor, the signed offset along its normal
         (turned to +u), that sub-conductor's index and its range (m); None when no wire is in view."""
-        segs, meta = [], []
+        offs, tangs, meta = [], [], []
         for j, w in wires:
             uv, ok = _project(cam, centre, rot, w)
+            o = segment_offsets(uv, ok, pts) if len(pts) else None
+            if o is None:
+                continue
+            offs.append(o[0])
+            tangs.append(o[1])
             both = ok[:-1] & ok[1:]
-            segs.append(np.stack([uv[:-1][both], uv[1:][both]], 1))
             rng = np.linalg.norm(w[:-1][both] - centre, axis=1)
             meta.append(np.stack([np.full(both.sum(), j), rng], 1))
-        segs, meta = np.concatenate(segs), np.concatenate(meta)
-        if len(segs) == 0 or len(pts) == 0:
+        if not offs:
             return None
-        p0, dv = segs[:, 0], segs[:, 1] - segs[:, 0]
-        len2 = np.maximum((dv ** 2).sum(1), 1e-12)
-        t = np.clip(((pts[:, None, :] - p0[None]) * dv[None]).sum(2) / len2[None], 0, 1)
-        e_vec = pts[:, None, :] - (p0[None] + t[..., None] * dv[None])
+        e_vec, tang_all, meta = np.concatenate(offs, 1), np.concatenate(tangs), np.concatenate(meta)
         dist = np.linalg.norm(e_vec, axis=2)
         k = dist.argmin(1)
-        tang = dv[k] / np.sqrt(len2[k])[:, None]
+        tang = tang_all[k]
         normal = np.stack([tang[:, 1], -tang[:, 0]], 1)
         normal *= np.where(normal[:, 0] < 0, -1.0, 1.0)[:, None]
         i = np.arange(len(pts))
