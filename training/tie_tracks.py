@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from curve_observability import small_rotation  # noqa: E402
 from survey_diagnostics import _project, frames, quat_matrix  # noqa: E402
 
 # `CameraModel::phantom4rtk()` (protocol/src/camera.rs); `check_camera` holds it to the renderer's truth.
@@ -42,15 +43,6 @@ def check_camera(cam: dict, truth: list[dict]) -> float:
             uv, _ = _project(cam, centre, rot, np.array([s["centre_enu"]]))
             worst = max(worst, float(np.abs(uv[0] - s["centre_px"]).max()))
     return worst
-
-
-def small_rotation(w: np.ndarray) -> np.ndarray:
-    th = np.linalg.norm(w)
-    if th < 1e-15:
-        return np.eye(3)
-    k = w / th
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * kx @ kx
 
 
 def residuals(cam, centres, rots, tracks, points):

@@ -49,12 +49,8 @@ def test_useless_tie_points_change_nothing():
 def synthetic_pass(n_frames=5, n_points=60, seed=3):
     rng = np.random.default_rng(seed)
     cam = tt.PHANTOM4RTK
-    # Camera 45 m up, looking along +x 35° down (rows of the matrix: camera x right, y down, z forward).
-    p = np.radians(-35.0)
-    z = np.array([np.cos(p), 0.0, np.sin(p)])
-    x = np.array([0.0, -1.0, 0.0])
-    cam_rows = np.stack([x, np.cross(z, x), z])
-    world_from_camera = cam_rows.T
+    # Camera 45 m up, looking along +x 35° down (`camera_rotation`'s rows are the camera axes in the world).
+    world_from_camera = tpo.camera_rotation(-35.0, 1.0).T
     centres = [np.array([5.0 * k, 0.0, 45.0]) for k in range(n_frames)]
     points = np.c_[rng.uniform(40, 150, n_points), rng.uniform(-40, 40, n_points), rng.uniform(-2, 2, n_points)]
     tracks = np.stack([tt._project(cam, c, world_from_camera, points)[0] for c in centres], 1)
