@@ -9,7 +9,8 @@ conductor's plane, 5 m/s, one keyframe a second, the camera 35° down along the 
 5 cm), each spacer's position along the line (8 spacers, σ `--spacer-sigma-px` per image axis), and each
 keyframe's attitude error (3 axes, camera frame) with the paper IMU's prior as a process: per axis the
 covariance σ_b² exp(−|Δt| / τ) + σ_w² δ (bias 0.05°, τ 120 s, white 0.02°), so the prior already ties
-neighbouring keyframes together as the real bias does. Camera centres are exact (RTK, cm).
+neighbouring keyframes together as the real bias does; each keyframe's camera centre too, under the RTK's
+prior as a process (1 cm horizontal, 1.5 cm vertical, τ 5 s: a baseline's direction is not exact).
 
 Tie points: `--tie-points` N new ground points a keyframe at random image positions (their ground point
 is where the pixel's ray meets the flat ground), each tracked over the next `--track` keyframes while it
@@ -29,18 +30,12 @@ import numpy as np
 from curve_observability import F_PX, H, W, camera_rotation, conductor, project, small_rotation
 
 
-def attitude_prior(n_kf: int, dt_s: float, bias_deg: float, tau_s: float, white_deg: float) -> np.ndarray:
-    """Information (inverse covariance) of one axis' attitude errors over `n_kf` keyframes."""
+def process_info(n_kf: int, dt_s: float, sigma: float, tau_s: float, white: float = 0.0) -> np.ndarray:
+    """Information (inverse covariance) of one axis of an error sampled every `dt_s` over `n_kf` keyframes:
+    a first-order Gauss–Markov process (σ `sigma`, τ `tau_s`) plus white noise of σ `white`."""
     t = np.arange(n_kf) * dt_s
-    cov = np.radians(bias_deg) ** 2 * np.exp(-np.abs(t[:, None] - t[None, :]) / tau_s)
-    cov += np.radians(white_deg) ** 2 * np.eye(n_kf)
+    cov = sigma**2 * np.exp(-np.abs(t[:, None] - t[None, :]) / tau_s) + white**2 * np.eye(n_kf)
     return np.linalg.inv(cov)
-
-
-def gauss_markov_info(n_kf: int, dt_s: float, sigma: float, tau_s: float) -> np.ndarray:
-    """Information of one axis of a first-order Gauss-Markov error (σ, τ) sampled every `dt_s`."""
-    t = np.arange(n_kf) * dt_s
-    return np.linalg.inv(sigma**2 * np.exp(-np.abs(t[:, None] - t[None, :]) / tau_s))
 
 
 def ground_point(centre: np.ndarray, rot: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -92,7 +87,7 @@ def study(args, lateral_m: float, n_tie: int, rng: np.random.Generator):
                 cols[:, c0_ + 3 * k + ax] = pix(p, centre=c + e * np.eye(3)[ax]) / e
             cols[:, s0 + i] = pix(conductor(np.array([x + e]), span, sag, args.attach_h_m, args.attach_h_m)) / e
             info += cols.T @ cols
-    # Tie points, each eliminated: info_cc −= J_cpᵀ (J_ppᵀ J_pp)⁻¹ J_pc over its attitude columns.
+    # Tie points, each eliminated: its keyframes' attitude and centre columns get J_cᵀJ_c − J_cᵀJ_p (J_pᵀJ_p)⁻¹ J_pᵀJ_c.
     for k0, c0 in enumerate(centres):
         if n_tie == 0:
             break
@@ -132,13 +127,13 @@ def study(args, lateral_m: float, n_tie: int, rng: np.random.Generator):
     prior = np.zeros((n, n))
     prior[0, 0] = 1.0 / 100.0**2
     prior[1, 1] = prior[2, 2] = 1.0 / args.ledger_sigma_m**2
-    p_att = attitude_prior(n_kf, 1.0, args.bias_deg, args.tau_s, args.white_deg)
+    p_att = process_info(n_kf, 1.0, np.radians(args.bias_deg), args.tau_s, np.radians(args.white_deg))
     for ax in range(3):
         idx = a0 + 3 * np.arange(n_kf) + ax
         prior[np.ix_(idx, idx)] += p_att
     for ax, sd in enumerate((args.rtk_h_m, args.rtk_h_m, args.rtk_v_m)):
         idx = c0_ + 3 * np.arange(n_kf) + ax
-        prior[np.ix_(idx, idx)] += gauss_markov_info(n_kf, 1.0, sd, args.rtk_tau_s)
+        prior[np.ix_(idx, idx)] += process_info(n_kf, 1.0, sd, args.rtk_tau_s)
     prior[s0:, s0:] += np.eye(args.spacers) / 100.0**2
     cov = np.linalg.inv(info + prior)
     att_sd = np.sqrt(np.diag(cov)[a0:c0_].reshape(n_kf, 3))
