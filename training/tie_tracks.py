@@ -5,12 +5,12 @@
     python training/tie_tracks.py RENDER [--frames 5] [--corners 1000]
 
 Shi–Tomasi corners of the first frame, tracked frame to frame with OpenCV's pyramidal Lucas–Kanade (a
-`--window` px window, 6 pyramid levels), kept where every step's forward–backward error is under 0.5 px. Each track is
-triangulated with the renderer's *true* camera poses (`frames_truth.jsonl`), then every frame's attitude is
-refitted jointly with the points under the paper IMU's prior (0.05° per axis; the rendered images and the
-listed poses need not agree to the last millidegree) and tracks over 3× the median residual (and 0.3 px)
-are dropped:
-the residuals left are the tracker's error. The camera is the `phantom4rtk` preset (`protocol/src/camera.rs`),
+`--window` px window, 6 pyramid levels), kept where every step's forward–backward error is under 0.5 px.
+Each track is triangulated with the renderer's *true* camera poses (`frames_truth.jsonl`): those residuals
+are the tracker's error, drift included. Then every frame's attitude is refitted jointly with the points
+under the paper IMU's prior (0.05° per axis) and tracks over 3× the median residual (and 0.3 px) are
+dropped: how far the refit moves the attitudes from the true ones is what the tracks would do to an
+adjustment. The camera is the `phantom4rtk` preset (`protocol/src/camera.rs`),
 checked against the truth's projected spacer centres before anything else. Needs numpy and
 opencv-python-headless (`tests/python/requirements.txt`).
 """
