@@ -158,23 +158,29 @@ def observability(span_m, sag_m, lateral_m, args, per_keyframe: bool, curves: bo
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_pass_args(ap: argparse.ArgumentParser) -> None:
+    """The pass's geometry, spacers, attitude prior and ledger: the arguments this study shares with
+    `tie_point_observability.py`."""
     ap.add_argument("--span-m", type=float, default=390.0)
     ap.add_argument("--sag-m", type=float, default=9.0)
     ap.add_argument("--height-m", type=float, default=13.0, help="flight height above the attachments")
     ap.add_argument("--pitch-deg", type=float, default=35.0, help="camera depression")
     ap.add_argument("--speed-m-s", type=float, default=5.0, help="keyframe spacing at 1 Hz")
     ap.add_argument("--lead-m", type=float, default=40.0)
+    ap.add_argument("--spacers", type=int, default=8, help="spacers in the span")
+    ap.add_argument("--spacer-sigma-px", type=float, default=1.0, help="a spacer centre's σ per axis")
+    ap.add_argument("--bias-deg", type=float, default=0.05, help="attitude prior σ per axis (the bias)")
+    ap.add_argument("--ledger-sigma-m", type=float, default=0.05)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_pass_args(ap)
     ap.add_argument("--sample-step-m", type=float, default=2.0)
     ap.add_argument("--sigma-px", type=float, default=0.5, help="perpendicular σ of one curve sample")
     ap.add_argument("--per-keyframe", type=int, default=0, metavar="N",
                     help="N curve samples per keyframe on evenly spaced image rows instead of one every "
                          "--sample-step-m of line (use a fine --sample-step-m with it)")
-    ap.add_argument("--spacers", type=int, default=8, help="spacers in the span")
-    ap.add_argument("--spacer-sigma-px", type=float, default=1.0, help="a spacer centre's σ per axis")
-    ap.add_argument("--bias-deg", type=float, default=0.05, help="attitude prior σ per axis")
-    ap.add_argument("--ledger-sigma-m", type=float, default=0.05)
     ap.add_argument("--lateral", type=lambda v: [float(x) for x in v.split(",")],
                     default=[0.0, 1.5, 5.0, 10.0, 20.0])
     args = ap.parse_args()

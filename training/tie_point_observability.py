@@ -27,7 +27,7 @@ import argparse
 
 import numpy as np
 
-from curve_observability import F_PX, H, W, camera_rotation, conductor, project, small_rotation
+from curve_observability import F_PX, H, W, add_pass_args, camera_rotation, conductor, project, small_rotation
 
 
 def process_info(n_kf: int, dt_s: float, sigma: float, tau_s: float, white: float = 0.0) -> np.ndarray:
@@ -140,19 +140,10 @@ def study(args, lateral_m: float, n_tie: int, rng: np.random.Generator):
     return np.sqrt(cov[0, 0]), np.degrees(np.sqrt((att_sd**2).mean(0))) * 1000.0
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--span-m", type=float, default=390.0)
-    ap.add_argument("--sag-m", type=float, default=9.0)
+    add_pass_args(ap)
     ap.add_argument("--attach-h-m", type=float, default=32.0, help="attachment height above the ground")
-    ap.add_argument("--height-m", type=float, default=13.0, help="flight height above the attachments")
-    ap.add_argument("--pitch-deg", type=float, default=35.0, help="camera depression")
-    ap.add_argument("--speed-m-s", type=float, default=5.0, help="keyframe spacing at 1 Hz")
-    ap.add_argument("--lead-m", type=float, default=40.0)
-    ap.add_argument("--spacers", type=int, default=8)
-    ap.add_argument("--spacer-sigma-px", type=float, default=1.0)
-    ap.add_argument("--ledger-sigma-m", type=float, default=0.05)
-    ap.add_argument("--bias-deg", type=float, default=0.05)
     ap.add_argument("--tau-s", type=float, default=120.0)
     ap.add_argument("--white-deg", type=float, default=0.02)
     ap.add_argument("--rtk-h-m", type=float, default=0.01, help="RTK horizontal σ per axis")
@@ -163,7 +154,11 @@ def main() -> None:
     ap.add_argument("--tie-sigma-px", type=float, default=0.3)
     ap.add_argument("--lateral", type=lambda v: [float(x) for x in v.split(",")], default=[1.5])
     ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     print(f"span {args.span_m:.0f} m, sag {args.sag_m:.1f} m (±0.5 % = {0.005 * args.sag_m:.3f} m); IMU bias "
           f"{args.bias_deg}° τ {args.tau_s:.0f} s, white {args.white_deg}°; {args.spacers} spacers at "
           f"{args.spacer_sigma_px} px; tie points tracked over {args.track} keyframes at {args.tie_sigma_px} px")

@@ -9,7 +9,6 @@
 Needs: numpy.
 """
 
-import argparse
 import pathlib
 import sys
 
@@ -21,12 +20,9 @@ import tie_point_observability as tpo  # noqa: E402
 import tie_tracks as tt  # noqa: E402
 
 
-def study_args(**kw):
-    a = dict(span_m=390.0, sag_m=9.0, attach_h_m=32.0, height_m=13.0, pitch_deg=35.0, speed_m_s=5.0,
-             lead_m=40.0, spacers=8, spacer_sigma_px=1.0, ledger_sigma_m=0.05, bias_deg=0.05, tau_s=120.0,
-             white_deg=0.02, track=5, tie_sigma_px=0.5, rtk_h_m=0.01, rtk_v_m=0.015, rtk_tau_s=5.0)
-    a.update(kw)
-    return argparse.Namespace(**a)
+def study_args(*extra):
+    """The script's defaults (the paper geometry and IMU), tracks of 5 keyframes at 0.5 px."""
+    return tpo.parser().parse_args(["--track", "5", "--tie-sigma-px", "0.5", *extra])
 
 
 def test_tie_points_hold_the_tilt():
@@ -40,7 +36,7 @@ def test_tie_points_hold_the_tilt():
 
 
 def test_useless_tie_points_change_nothing():
-    args = study_args(tie_sigma_px=1e6)
+    args = study_args("--tie-sigma-px", "1e6")
     sd0, att0 = tpo.study(args, 1.5, 0, np.random.default_rng(1))
     sd, att = tpo.study(args, 1.5, 10, np.random.default_rng(1))
     assert sd == pytest.approx(sd0, rel=1e-3) and att[0] == pytest.approx(att0[0], rel=1e-3)
