@@ -2,8 +2,10 @@
 //! snow, wetland) and roads with markings, textured from a small tiled value-noise table, draped on the terrain.
 //!
 //! The ground position under every pixel comes from exact rays (through the full distortion model) on a
-//! 16-pixel grid, intersected with the terrain and bilinearly interpolated in between: cheap and consistent
-//! from frame to frame, so the background moves like real ground. Colours are shaded adaptively (exactly at
+//! 16-pixel grid, intersected with the terrain (converged to a micrometre) and interpolated in between as ray
+//! direction and inverse range, which is exact for flat ground: every ground point is drawn within 0.1 px of
+//! its projection below the top sixth of an oblique 4K frame (0.2 px above), so the background moves like real
+//! ground and features tracked on it are tie points. Colours are shaded adaptively (exactly at
 //! 4-pixel block corners, interpolated inside flat blocks, exactly per pixel elsewhere); see [`fill_background`].
 
 use std::sync::{Arc, OnceLock};
@@ -410,7 +412,26 @@ impl GroundShader {
     }
 }
 
-/// Where the ray through a full-frame pixel meets the ground: (east, north, range) or `None` (sky).
+/// The ray through a full-frame pixel where it meets the ground: `centre + dir / inv_t`, with `dir` the world
+/// direction of the camera-frame ray `(x, y, 1)` (linear in the ideal pixel) and `inv_t` the inverse of the ray
+/// parameter. Interpolating `dir` and `inv_t` bilinearly between nodes is exact for a pinhole camera over
+/// flat ground (the image-to-ground map is then a homography), which interpolating the ground points is not.
+#[derive(Debug, Clone, Copy)]
+struct GroundRay {
+    dir: Vector3<f64>,
+    inv_t: f64,
+}
+
+/// Ground heights within this of the ray's height count as a hit, metres.
+const HIT_TOLERANCE_M: f64 = 1e-6;
+
+/// Where the ray through a full-frame pixel meets the ground, or `None` (sky, or a ray that finds no ground
+/// within 5 km).
+///
+/// The secant method on `g(t) = centre.z + dir.z·t − terrain(centre + dir·t)` from the ground height under the
+/// camera, converged to [`HIT_TOLERANCE_M`]: one terrain height a step, about five a ray. (A fixed-point
+/// iteration of four steps, used before session 24, left metres of error at grazing rays, i.e. pixels near the
+/// top of an oblique view, and so texture that slid as the camera moved.)
 fn ground_hit(
     camera: &CameraModel,
     world_from_camera: &UnitQuaternion<f64>,
@@ -418,24 +439,47 @@ fn ground_hit(
     terrain: &Terrain,
     u: f64,
     v: f64,
-) -> Option<(f64, f64, f64)> {
-    let ray = camera.ray(Vector2::new(u, v))?;
+) -> Option<GroundRay> {
+    let ideal = camera.undistort(Vector2::new(u, v))?;
+    let ray = Vector3::new(
+        (ideal.x - camera.x0_px) / camera.f_px,
+        (ideal.y - camera.y0_px) / camera.f_px,
+        1.0,
+    );
     let d = world_from_camera * ray;
-    if d.z > -0.01 {
+    if d.z > -0.01 * d.norm() {
         return None;
     }
-    let mut h = terrain.height_m(centre.x, centre.y);
-    let mut t = 0.0;
-    for _ in 0..4 {
-        t = (h - centre.z) / d.z;
-        if !(t > 0.0 && t < 5000.0) {
+    let max_t = 5000.0 / d.norm();
+    // (t, ground height there, g(t)) of the last two steps.
+    let at = |t: f64| {
+        let p = centre + d * t;
+        let h = terrain.height_m(p.x, p.y);
+        (t, h, p.z - h)
+    };
+    let mut prev = at((terrain.height_m(centre.x, centre.y) - centre.z) / d.z);
+    let mut next_t = (prev.1 - centre.z) / d.z;
+    for _ in 0..50 {
+        if !(next_t > 0.0 && next_t < max_t) {
             return None;
         }
-        let p = centre + d * t;
-        h = terrain.height_m(p.x, p.y);
+        let cur = at(next_t);
+        if cur.2.abs() < HIT_TOLERANCE_M {
+            return Some(GroundRay {
+                dir: d,
+                inv_t: 1.0 / cur.0,
+            });
+        }
+        let slope = (cur.2 - prev.2) / (cur.0 - prev.0);
+        next_t = if slope < -1e-9 && slope.is_finite() {
+            cur.0 - cur.2 / slope
+        } else {
+            // Not descending onto the ground here: a fixed-point step.
+            (cur.1 - centre.z) / d.z
+        };
+        prev = cur;
     }
-    let p = centre + d * t;
-    Some((p.x, p.y, t))
+    None
 }
 
 /// Side of the ray-node grid, pixels (exact rays through the distortion model, bilinear in between).
@@ -458,7 +502,8 @@ struct RayGrid {
     u0: i64,
     v0: i64,
     cols: usize,
-    nodes: Vec<Option<(f64, f64, f64)>>,
+    centre: Vector3<f64>,
+    nodes: Vec<Option<GroundRay>>,
 }
 
 impl RayGrid {
@@ -490,6 +535,7 @@ impl RayGrid {
             u0,
             v0,
             cols,
+            centre: *centre,
             nodes,
         }
     }
@@ -515,11 +561,10 @@ impl RayGrid {
             (1.0 - tx) * ty,
             tx * ty,
         ];
-        Some((
-            a.0 * w[0] + b.0 * w[1] + c.0 * w[2] + d.0 * w[3],
-            a.1 * w[0] + b.1 * w[1] + c.1 * w[2] + d.1 * w[3],
-            a.2 * w[0] + b.2 * w[1] + c.2 * w[2] + d.2 * w[3],
-        ))
+        let dir = a.dir * w[0] + b.dir * w[1] + c.dir * w[2] + d.dir * w[3];
+        let inv_t = a.inv_t * w[0] + b.inv_t * w[1] + c.inv_t * w[2] + d.inv_t * w[3];
+        let p = self.centre + dir / inv_t;
+        Some((p.x, p.y, dir.norm() / inv_t))
     }
 }
 
@@ -696,51 +741,14 @@ pub fn fill_background_reference(
     terrain: &Terrain,
     shader: &GroundShader,
 ) {
-    const STEP: usize = 16;
-    let gw = canvas.width / STEP + 2;
-    let gh = canvas.height / STEP + 2;
-    let nodes: Vec<Option<(f64, f64, f64)>> = (0..gh)
-        .flat_map(|j| (0..gw).map(move |i| (i, j)))
-        .map(|(i, j)| {
-            let u = f64::from(canvas.x0) + (i * STEP) as f64;
-            let v = f64::from(canvas.y0) + (j * STEP) as f64;
-            ground_hit(camera, world_from_camera, centre, terrain, u, v)
-        })
-        .collect();
-    let haze = [0.7f32, 0.75, 0.82];
-    let sky_top = [0.45f32, 0.6, 0.85];
+    let grid = RayGrid::new(canvas, camera, world_from_camera, centre, terrain, 0);
     for y in 0..canvas.height {
-        let (j, ty) = (y / STEP, (y % STEP) as f64 / STEP as f64);
         let row = y * canvas.width;
+        let v = i64::from(canvas.y0) + y as i64;
         for x in 0..canvas.width {
-            let (i, tx) = (x / STEP, (x % STEP) as f64 / STEP as f64);
-            let q = [
-                nodes[j * gw + i],
-                nodes[j * gw + i + 1],
-                nodes[(j + 1) * gw + i],
-                nodes[(j + 1) * gw + i + 1],
-            ];
-            let rgb = if let [Some(a), Some(b), Some(c), Some(d)] = q {
-                let w = [
-                    (1.0 - tx) * (1.0 - ty),
-                    tx * (1.0 - ty),
-                    (1.0 - tx) * ty,
-                    tx * ty,
-                ];
-                let e = a.0 * w[0] + b.0 * w[1] + c.0 * w[2] + d.0 * w[3];
-                let n = a.1 * w[0] + b.1 * w[1] + c.1 * w[2] + d.1 * w[3];
-                let r = a.2 * w[0] + b.2 * w[1] + c.2 * w[2] + d.2 * w[3];
-                let g = shader.shade(e, n);
-                let fog = (1.0 - (-r / 4000.0).exp()) as f32;
-                mix(g, haze, fog)
-            } else {
-                let t = (y as f32 + canvas.y0 as f32) / camera.height_px as f32;
-                mix(sky_top, haze, t.clamp(0.0, 1.0))
-            };
-            let o = 3 * (row + x);
-            canvas.rgb[o] = (rgb[0].clamp(0.0, 1.0) * 255.0) as u8;
-            canvas.rgb[o + 1] = (rgb[1].clamp(0.0, 1.0) * 255.0) as u8;
-            canvas.rgb[o + 2] = (rgb[2].clamp(0.0, 1.0) * 255.0) as u8;
+            let u = i64::from(canvas.x0) + x as i64;
+            let rgb = ground_colour(&grid, shader, u, v).unwrap_or_else(|| sky_colour(camera, v));
+            put(&mut canvas.rgb, 3 * (row + x), rgb);
         }
     }
 }
@@ -768,5 +776,70 @@ mod tests {
             distinct.insert((ca[0] * 20.0) as i32 * 1000 + (ca[1] * 20.0) as i32);
         }
         assert!(distinct.len() > 20, "varied ground: {}", distinct.len());
+    }
+
+    /// Every pixel's ground, where the renderer draws it, projected back through the camera: the texture of a
+    /// ground point must sit at that point's projection, or ground features slide as the camera moves and a
+    /// feature tracker sees a drift no pose explains (session 24: the old fixed-point hit left 1.1 px on
+    /// average and up to 21 px in the top sixth of a paper-survey frame, 0.04–0.09 px below it).
+    #[test]
+    fn the_ground_is_drawn_where_the_camera_projects_it() {
+        let cam = CameraModel::phantom4rtk();
+        let axis = vec![
+            (Vector2::new(-2000.0, -1000.0), 76.0),
+            (Vector2::new(2000.0, 1100.0), 88.0),
+        ];
+        // The paper scenario's relief: 12 m peak to peak, 350 m wavelength.
+        let terrain = Terrain::new(axis, 12.0, 350.0, 2023);
+        let heading = 62f64.to_radians();
+        let ahead = Vector3::new(heading.sin(), heading.cos(), 0.0);
+        let centre = Vector3::new(3.0, -2.0, terrain.height_m(3.0, -2.0) + 45.0);
+        // 35° below the horizon, as the survey's gimbal.
+        let target =
+            centre + ahead * 35f64.to_radians().cos() - Vector3::z() * 35f64.to_radians().sin();
+        let pose = crate::render::CameraPose::look_at(centre, target).unwrap();
+        let canvas = Canvas::new(0, 0, cam.width_px as usize, cam.height_px as usize);
+        let grid = RayGrid::new(&canvas, &cam, &pose.world_from_camera, &centre, &terrain, 0);
+        let back = |e: f64, n: f64| {
+            cam.project(&pose.to_camera(&terrain.ground_point(e, n)))
+                .unwrap()
+        };
+        let top = cam.height_px as i64 / 6;
+        let (mut exact_max, mut far_max, mut near_max) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut near_sum, mut near_n) = (Vector2::zeros(), 0usize);
+        for v in (0..cam.height_px as i64).step_by(5) {
+            for u in (0..cam.width_px as i64).step_by(5) {
+                let px = Vector2::new(u as f64, v as f64);
+                let Some(hit) =
+                    ground_hit(&cam, &pose.world_from_camera, &centre, &terrain, px.x, px.y)
+                else {
+                    continue;
+                };
+                let p = centre + hit.dir / hit.inv_t;
+                exact_max = exact_max.max((back(p.x, p.y) - px).norm());
+                let (e, n, _) = grid.at(u, v).unwrap();
+                let r = back(e, n) - px;
+                if v < top {
+                    far_max = far_max.max(r.norm());
+                } else {
+                    near_max = near_max.max(r.norm());
+                    near_sum += r;
+                    near_n += 1;
+                }
+            }
+        }
+        let near_mean = near_sum / near_n as f64;
+        eprintln!(
+            "exact hits {exact_max:.2e} px; interpolated: top sixth max {far_max:.3} px, below max {near_max:.3} px, \
+             mean ({:.4}, {:.4}) px over {near_n}",
+            near_mean.x, near_mean.y
+        );
+        assert!(exact_max < 1e-3, "exact hits miss by {exact_max} px");
+        // Measured: 0.163 px in the top sixth (ranges over 150 m), 0.069 px below, means under 0.006 px.
+        assert!(
+            far_max < 0.25 && near_max < 0.1,
+            "{far_max} / {near_max} px"
+        );
+        assert!(near_mean.norm() < 0.01, "{near_mean:?}");
     }
 }
