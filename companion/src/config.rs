@@ -27,6 +27,8 @@
 //! attitude_bias_tau_s = 120.0
 //! attitude_bias_in_sigma = false  # true: the unmodelled bias (σ and τ above) widens every sag's σ
 //! sigma_swing_deg = 0.0    # > 0: a wind swing per keyframe about the conductors' chords, under this prior
+//! tie_points = true        # the onboard's tie points (ground features tracked over keyframes) in the adjustment
+//! sigma_tie_px = 1.0       # a tie-point observation's 1σ
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
@@ -121,6 +123,8 @@ pub struct SolveSettings {
     pub attitude_bias_tau_s: f64,
     pub attitude_bias_in_sigma: bool,
     pub sigma_swing_deg: f64,
+    pub tie_points: bool,
+    pub sigma_tie_px: f64,
     pub max_iterations: usize,
     pub adaptive_gates: bool,
 }
@@ -157,6 +161,8 @@ impl Default for SolveSettings {
             attitude_bias_tau_s: d.attitude_bias_tau_s,
             attitude_bias_in_sigma: d.attitude_bias_in_sigma,
             sigma_swing_deg: d.sigma_swing_deg,
+            tie_points: d.tie_points,
+            sigma_tie_px: d.sigma_tie_px,
             max_iterations: d.max_iterations,
             adaptive_gates: d.adaptive_gates,
         }
@@ -193,6 +199,8 @@ impl SolveSettings {
             attitude_bias_tau_s: self.attitude_bias_tau_s,
             attitude_bias_in_sigma: self.attitude_bias_in_sigma,
             sigma_swing_deg: self.sigma_swing_deg,
+            tie_points: self.tie_points,
+            sigma_tie_px: self.sigma_tie_px,
             max_iterations: self.max_iterations,
             adaptive_gates: self.adaptive_gates,
             ..SolveConfig::default()
@@ -349,6 +357,10 @@ impl GroundSettings {
             "solve.sigma_swing_deg",
             || format!("{swing} is not an angle of 0 … 45 degrees (0 turns the swing off)"),
         )?;
+        let tie = v.sigma_tie_px;
+        require(tie.is_finite() && tie > 0.0, "solve.sigma_tie_px", || {
+            format!("{tie} is not a positive number of pixels")
+        })?;
         match self.curves.invalid() {
             Some((key, reason)) => Err(ConfigError::Invalid { key, reason }),
             None => Ok(()),
@@ -423,6 +435,7 @@ mod tests {
             ),
             ("[solve]\nsigma_swing_deg = -1.0", "solve.sigma_swing_deg"),
             ("[solve]\nsigma_swing_deg = 90.0", "solve.sigma_swing_deg"),
+            ("[solve]\nsigma_tie_px = 0.0", "solve.sigma_tie_px"),
             ("[span]\nledger_sigma_m = 0.0", "span.ledger_sigma_m"),
             ("[curves]\ngate_px = 0.0", "curves.gate_px"),
             (

@@ -107,6 +107,19 @@ pub struct SurveyInput {
     pub ledger: LedgerEnu,
     /// Points of known position seen in the keyframes (none from the onboard yet; see [`ControlPoint`]).
     pub control_points: Vec<ControlPoint>,
+    /// Ground features tracked over keyframes (the onboard's tie points; see [`TieTrack`]).
+    pub tie_tracks: Vec<TieTrack>,
+}
+
+/// A ground feature tracked over keyframes (`sagscope_firmware::ties`): a point of the adjustment whose
+/// position nobody knows. Seen from three or more keyframes a few metres apart, it ties their attitudes to
+/// their RTK camera centres, which the spacers alone cannot (docs/accuracy.md, sessions 22–24: the tilt a
+/// slowly varying IMU bias leaves in every keyframe). Started where the reported poses triangulate it (the
+/// spacers' loose gates), dropped with fewer than `min_views` observations after the strict gate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TieTrack {
+    /// Observations: keyframe `seq` and the observed (distorted) pixel, one a keyframe.
+    pub observations: Vec<(u32, Vector2<f64>)>,
 }
 
 /// A point of known position seen in keyframes: a control point, such as a conductor's attachment at a
@@ -146,6 +159,10 @@ pub enum LossKind {
 pub struct SolveConfig {
     /// 1-σ of a centroid measurement, pixels (whitens the reprojection residuals).
     pub sigma_centroid_px: f64,
+    /// Use the tie points ([`SurveyInput::tie_tracks`]) in the adjustment.
+    pub tie_points: bool,
+    /// 1-σ of a tie-point observation, pixels.
+    pub sigma_tie_px: f64,
     /// Robust loss on whitened reprojection residuals (scale in σ units).
     pub loss: LossKind,
     /// Detections with a lower score are ignored.
@@ -236,6 +253,8 @@ impl Default for SolveConfig {
     fn default() -> Self {
         Self {
             sigma_centroid_px: 1.0,
+            tie_points: true,
+            sigma_tie_px: 1.0,
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
             score_sigma: (0.0, 0.95),
@@ -341,11 +360,26 @@ pub struct SolveStats {
     pub n_control_observations: usize,
     /// RMS reprojection error of the kept control-point observations, pixels (NaN without any).
     pub control_rms_px: f64,
+    /// Tie tracks triangulated and kept in the adjustment, and their kept observations.
+    pub n_tie_tracks: usize,
+    pub n_tie_observations: usize,
+    /// RMS reprojection error of the kept tie-point observations, pixels (NaN without any).
+    pub tie_rms_px: f64,
     /// A-posteriori variance factor (2·cost / redundancy).
     pub variance_factor: f64,
     /// Wall time of the whole solve, seconds.
     pub wall_time_s: f64,
 }
+
+/// The strict gate of a tie-point observation after the first adjustment, in its σ (`sigma_tie_px`): the
+/// spacers' pixel gate (`max_reprojection_px`, 8 px) lets through the onboard's mismatched features (30 % of
+/// the tracks of a paper survey are over 1 px RMS against the true poses), and a few px of those bias every
+/// attitude.
+pub const TIE_GATE_SIGMAS: f64 = 3.0;
+
+/// A tie track as the adjustment starts it: its kept observations (frame index, pixel) and its triangulated
+/// position.
+type TiePointFit = (Vec<(usize, Vector2<f64>)>, Vector3<f64>);
 
 /// Output of [`solve_survey`].
 #[derive(Debug, Clone, PartialEq)]
@@ -408,6 +442,14 @@ pub enum SolveError {
         /// Which field.
         what: &'static str,
     },
+    /// A tie track is unusable.
+    #[error("tie track {index}: invalid {what}")]
+    InvalidTieTrack {
+        /// Its index in [`SurveyInput::tie_tracks`].
+        index: usize,
+        /// Which field.
+        what: &'static str,
+    },
     /// A configuration value is not usable.
     #[error("bad configuration value {name}")]
     BadConfig {
@@ -423,6 +465,11 @@ pub enum SolveError {
 pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolution, SolveError> {
     let start = Instant::now();
     validate(input)?;
+    if !(cfg.sigma_tie_px.is_finite() && cfg.sigma_tie_px > 0.0) {
+        return Err(SolveError::BadConfig {
+            name: "sigma_tie_px",
+        });
+    }
     // Keyframes by capture time, usable detections only.
     let mut order: Vec<usize> = (0..input.keyframes.len()).collect();
     order.sort_by_key(|&k| (input.keyframes[k].capture_time_us, input.keyframes[k].seq));
@@ -906,6 +953,29 @@ fn solve_round(
             .flat_map(|c| c.observations.iter())
             .filter_map(|(seq, _)| frame_of_seq.get(seq).copied()),
     );
+    // Tie points: triangulated with the pose priors under the spacers' loose gates; their keyframes take part.
+    let ties: Vec<TiePointFit> = input
+        .tie_tracks
+        .iter()
+        .filter(|_| cfg.tie_points)
+        .filter_map(|t| {
+            let seen: Vec<(usize, Vector2<f64>)> = t
+                .observations
+                .iter()
+                .filter_map(|(seq, px)| Some((*frame_of_seq.get(seq)?, *px)))
+                .collect();
+            let views: Vec<View> = seen
+                .iter()
+                .map(|&(f, px)| View {
+                    pose: frames[f].pose,
+                    observed_px: px,
+                })
+                .collect();
+            let (tri, kept) = triangulate_robust(&camera, &views, &loose, cfg.min_views).ok()?;
+            Some((kept.iter().map(|&i| seen[i]).collect(), tri.position_m))
+        })
+        .collect();
+    used_frames.extend(ties.iter().flat_map(|t| t.0.iter().map(|o| o.0)));
     used_frames.sort_unstable();
     used_frames.dedup();
     // Cameras ordered along the line keep the reduced camera system banded even when passes fly back and forth.
@@ -952,6 +1022,19 @@ fn solve_round(
             obs_member.push((f, usize::MAX));
         }
     }
+    // Tie points follow the control points (points `first_tie..`), free.
+    let first_tie = n_tracks + input.control_points.len();
+    for (i, (seen, _)) in ties.iter().enumerate() {
+        for &(f, px) in seen {
+            observations.push(Observation {
+                camera: cam_of_frame[&f],
+                point: first_tie + i,
+                observed: px,
+                sigma_scale: cfg.sigma_tie_px / cfg.sigma_centroid_px,
+            });
+            obs_member.push((f, usize::MAX));
+        }
+    }
     let (mut model, cameras) = adjustment_model(
         camera,
         cfg,
@@ -965,6 +1048,7 @@ fn solve_round(
                 .iter()
                 .map(|c| PointPrior::new(c.position_m, &c.covariance_m2)),
         )
+        .chain(ties.iter().map(|_| None))
         .collect();
     // Spacers swing about the chord they hang from (where the swing is modelled); control points do not.
     if model.sigma_swing_rad.is_some() {
@@ -981,6 +1065,7 @@ fn solve_round(
             .iter()
             .map(|t| t.2)
             .chain(input.control_points.iter().map(|c| c.position_m))
+            .chain(ties.iter().map(|t| t.1))
             .collect(),
     };
     let loss = match cfg.loss {
@@ -1006,7 +1091,13 @@ fn solve_round(
                     &state.global,
                     &state.points[o.point],
                 )
-                .is_some_and(|r| r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px)
+                .is_some_and(|r| {
+                    if o.point >= first_tie {
+                        r.norm() <= TIE_GATE_SIGMAS
+                    } else {
+                        r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px
+                    }
+                })
         })
         .collect();
     let mut per_point = vec![0usize; state.points.len()];
@@ -1015,16 +1106,20 @@ fn solve_round(
             per_point[o.point] += 1;
         }
     }
+    // A free point (a spacer track, a tie point) needs `min_views` observations; a control point has its prior.
+    let held = |o: &Observation| {
+        (n_tracks..first_tie).contains(&o.point) || per_point[o.point] >= cfg.min_views
+    };
     let kept_obs: Vec<Observation> = observations
         .iter()
         .zip(&keep)
-        .filter(|(o, k)| **k && (o.point >= n_tracks || per_point[o.point] >= cfg.min_views))
+        .filter(|(o, k)| **k && held(o))
         .map(|(o, _)| *o)
         .collect();
     let kept_member: Vec<(usize, usize)> = obs_member
         .iter()
         .zip(observations.iter().zip(&keep))
-        .filter(|(_, (o, k))| **k && (o.point >= n_tracks || per_point[o.point] >= cfg.min_views))
+        .filter(|(_, (o, k))| **k && held(o))
         .map(|(m, _)| *m)
         .collect();
     if kept_obs.is_empty() {
@@ -1063,6 +1158,8 @@ fn solve_round(
     let mut members: Vec<Vec<(u32, usize)>> = vec![Vec::new(); tracks.len()];
     let mut total_sq = 0.0;
     let (mut n_control, mut control_sq) = (0usize, 0.0f64);
+    let (mut n_tie, mut tie_sq) = (0usize, 0.0f64);
+    let mut tie_seen = vec![false; ties.len()];
     for (o, &(f, d)) in kept_obs.iter().zip(&kept_member) {
         if o.point >= n_tracks {
             let r = model
@@ -1074,8 +1171,14 @@ fn solve_round(
                 )
                 .map(|r| (r * cfg.sigma_centroid_px * o.sigma_scale).norm_squared())
                 .unwrap_or(f64::NAN);
-            n_control += 1;
-            control_sq += r;
+            if o.point >= first_tie {
+                n_tie += 1;
+                tie_sq += r;
+                tie_seen[o.point - first_tie] = true;
+            } else {
+                n_control += 1;
+                control_sq += r;
+            }
             continue;
         }
         let r = model
@@ -1140,10 +1243,12 @@ fn solve_round(
             world_from_camera: c.world_from_camera * model.camera_boresight(i, &state.global),
         })
         .collect();
-    let n_obs = kept_obs.len() - n_control;
+    let n_obs = kept_obs.len() - n_control - n_tie;
+    let n_tie_tracks = tie_seen.iter().filter(|s| **s).count();
     let n_free_global = model.global_free().iter().filter(|f| **f).count();
     let redundancy = (2 * kept_obs.len() + CAMERA_DIM * used_frames.len() + 6) as f64
-        - (CAMERA_DIM * used_frames.len() + 3 * tracks.len() + n_free_global) as f64;
+        - (CAMERA_DIM * used_frames.len() + 3 * (tracks.len() + n_tie_tracks) + n_free_global)
+            as f64;
     let stats = SolveStats {
         n_keyframes: input.keyframes.len(),
         n_detections,
@@ -1158,6 +1263,13 @@ fn solve_round(
         n_control_observations: n_control,
         control_rms_px: if n_control > 0 {
             (control_sq / n_control as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        n_tie_tracks,
+        n_tie_observations: n_tie,
+        tie_rms_px: if n_tie > 0 {
+            (tie_sq / n_tie as f64).sqrt()
         } else {
             f64::NAN
         },
@@ -1338,6 +1450,17 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
             return Err(bad("sigma_px"));
         }
         for (seq, px) in &c.observations {
+            if seqs.binary_search(seq).is_err() {
+                return Err(bad("observation (no keyframe with its seq)"));
+            }
+            if !px.iter().all(|v| v.is_finite()) {
+                return Err(bad("observation pixel"));
+            }
+        }
+    }
+    for (k, t) in input.tie_tracks.iter().enumerate() {
+        let bad = |what| SolveError::InvalidTieTrack { index: k, what };
+        for (seq, px) in &t.observations {
             if seqs.binary_search(seq).is_err() {
                 return Err(bad("observation (no keyframe with its seq)"));
             }

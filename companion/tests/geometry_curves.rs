@@ -294,7 +294,9 @@ fn the_pipeline_solves_again_with_the_samples() {
         },
         settings_json: serde_json::json!({}),
     };
-    let on = solver.solve(&session, &keyframes, &records(1)).unwrap();
+    let on = solver
+        .solve(&session, &keyframes, &records(1), &[])
+        .unwrap();
     let c = &on.summary["curve_samples"];
     println!("{}", on.summary);
     assert!(
@@ -307,10 +309,14 @@ fn the_pipeline_solves_again_with_the_samples() {
         assert!((s.sag_m.unwrap() - p.sag_m).abs() < 0.01, "span {}", s.span);
     }
     // Samples under another epoch name no stored keyframe: nothing is used, the spacers-only solve stands.
-    let stray = solver.solve(&session, &keyframes, &records(2)).unwrap();
+    let stray = solver
+        .solve(&session, &keyframes, &records(2), &[])
+        .unwrap();
     assert_eq!(stray.summary["curve_samples"]["n_samples"], 0);
     solver.curves = CurveConfig::default();
-    let off = solver.solve(&session, &keyframes, &records(1)).unwrap();
+    let off = solver
+        .solve(&session, &keyframes, &records(1), &[])
+        .unwrap();
     assert!(off.summary.get("curve_samples").is_none());
     for (a, b) in off.spans.iter().zip(&stray.spans) {
         assert_eq!(a.sag_m, b.sag_m);

@@ -6,7 +6,7 @@
 mod geometry_scene;
 
 use geometry_scene::{SceneParams, generate};
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML, SolveSettings};
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
@@ -858,4 +858,104 @@ fn a_swing_per_keyframe_follows_the_spacers_round_their_chords() {
     assert!(swung.0 < 0.008 && swung.2 + 30 > still.2, "{swung:?}");
     assert!(swung.1 < 0.5 * fixed.1, "{swung:?} vs {fixed:?}");
     assert!(calm.0 < 1.2 * still.0 + 0.001, "{calm:?} vs {still:?}");
+}
+
+/// RMS of the adjusted − true attitude about the camera's x axis (the tilt that moves spacer heights) over the
+/// keyframes, about its mean (the boresight takes the mean), milliradians.
+fn tilt_rms_mrad(sol: &SurveySolution, scene: &geometry_scene::Scene) -> f64 {
+    let tilts: Vec<f64> = sol
+        .poses
+        .iter()
+        .filter_map(|p| {
+            let k = scene.input.keyframes.iter().position(|k| k.seq == p.seq)?;
+            Some(
+                (scene.true_attitudes[k].inverse() * p.world_from_camera)
+                    .scaled_axis()
+                    .x,
+            )
+        })
+        .collect();
+    let mean = tilts.iter().sum::<f64>() / tilts.len() as f64;
+    (tilts.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / tilts.len() as f64).sqrt() * 1e3
+}
+
+/// Tie points (`SurveyInput::tie_tracks`: ground features the onboard tracks over keyframes) hold the tilt
+/// that a slowly wandering IMU bias leaves in every keyframe and the spacers cannot see (docs/accuracy.md,
+/// sessions 22–24): the paper geometry (out and back 1.5 m beside the line, 35° down), the paper IMU (0.02°
+/// white, a 0.05° bias wandering over 240 s), the survey's bias knots. Eight new tie points a keyframe at
+/// 0.5 px, tracked over up to six keyframes. Wrong tie tracks are clear errors.
+#[test]
+fn tie_points_hold_a_wandering_tilt() {
+    let p = SceneParams {
+        passes_m: vec![1.5, -1.5],
+        attitude_bias_wander_rad: Vector3::repeat(0.05f64.to_radians()),
+        attitude_bias_wander_period_s: 240.0,
+        ..forward_oblique_pass()
+    };
+    let mut scene = forward_oblique_scene(&p);
+    let cfg = SolveConfig {
+        attitude_bias_knot_s: 30.0,
+        sigma_attitude_bias_deg: 0.05,
+        attitude_bias_tau_s: 120.0,
+        ..survey_solve().to_config()
+    };
+    let without = solve_survey(&scene.input, &cfg).unwrap();
+    geometry_scene::add_tie_tracks(&mut scene, 8, 6, 0.5, p.seed);
+    let n_obs: usize = scene
+        .input
+        .tie_tracks
+        .iter()
+        .map(|t| t.observations.len())
+        .sum();
+    let with = solve_survey(&scene.input, &cfg).unwrap();
+    let off = solve_survey(
+        &scene.input,
+        &SolveConfig {
+            tie_points: false,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let rms_up = |sol: &SurveySolution| {
+        let m = matches(sol, &scene.truth);
+        (m.iter()
+            .map(|&(i, j, _)| (sol.spacers[i].position_m.z - scene.truth[j].2.z).powi(2))
+            .sum::<f64>()
+            / m.len() as f64)
+            .sqrt()
+    };
+    let (up0, up1) = (rms_up(&without), rms_up(&with));
+    let (tilt0, tilt1) = (
+        tilt_rms_mrad(&without, &scene),
+        tilt_rms_mrad(&with, &scene),
+    );
+    println!(
+        "{} tie tracks, {n_obs} observations ({} kept, {:.2} px RMS): RMS dU {up0:.4} → {up1:.4} m, \
+         tilt RMS {tilt0:.3} → {tilt1:.3} mrad",
+        scene.input.tie_tracks.len(),
+        with.stats.n_tie_observations,
+        with.stats.tie_rms_px
+    );
+    assert_eq!(
+        without.spacers, off.spacers,
+        "tie_points = false leaves them out"
+    );
+    assert_eq!(off.stats.n_tie_observations, 0);
+    assert!(with.stats.n_tie_observations > n_obs * 9 / 10);
+    assert!(with.stats.tie_rms_px < 0.6, "{}", with.stats.tie_rms_px);
+    assert!(tilt1 < 0.6 * tilt0, "tilt {tilt1} vs {tilt0}");
+    assert!(up1 < 0.8 * up0, "dU {up1} vs {up0}");
+    // An observation in no keyframe, a non-finite pixel: errors that name the track.
+    for (seq, px) in [
+        (999_999, Vector2::new(10.0, 10.0)),
+        (0, Vector2::new(f64::NAN, 10.0)),
+    ] {
+        let mut bad = scene.input.clone();
+        bad.tie_tracks[3].observations[1] = (seq, px);
+        let err = solve_survey(&bad, &cfg).unwrap_err();
+        assert!(
+            matches!(err, SolveError::InvalidTieTrack { index: 3, .. }),
+            "{err}"
+        );
+    }
 }

@@ -10,6 +10,7 @@ use sagscope_companion::ingest::solver::{SolveOutcome, SolverError, SurveySolver
 use sagscope_companion::service::{ServiceConfig, run};
 use sagscope_companion::store::{
     ConductorSamplesRecord, KeyframeRecord, SessionRecord, SpanRecord, Store, StreamKey,
+    TiePointsRecord,
 };
 use sagscope_protocol::carrier::{Carrier, CarrierConfig, SigningKey};
 use sagscope_protocol::link::{Link, MemoryLink};
@@ -27,6 +28,7 @@ impl SurveySolver for CountingSolver {
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
         _samples: &[ConductorSamplesRecord],
+        _ties: &[TiePointsRecord],
     ) -> Result<SolveOutcome, SolverError> {
         let n_det: usize = keyframes.iter().map(|k| k.detections.len()).sum();
         let mean_e: f64 = keyframes

@@ -30,6 +30,11 @@
 //! [conductors]
 //! max_samples = 0              # conductor centreline samples sent after each keyframe (≤ 96; 0: none)
 //! scan_step_cells = 8          # every 8th row and column of output cells is scanned
+//! [ties]                       # tie points: ground features tracked over keyframes (ties.rs)
+//! max_tracks = 40              # live tracks (≤ 64; 0: none sent)
+//! max_keyframes = 8            # keyframes a track is followed over
+//! window_px = 21               # matched patch, pixels of the (≤ 1920 px wide) tracking image
+//! ground_below_m = 45.0        # the ground plane the warp is predicted with, below the camera
 //! ```
 
 use crate::conductors::CentrelineConfig;
@@ -356,6 +361,32 @@ impl Default for ConductorsSection {
     }
 }
 
+/// `[ties]`: the tie points sent after each keyframe ([`crate::ties`]).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct TiesSection {
+    /// Live tracks (at most `MAX_TIE_POINTS`; 0: the tracker is off).
+    pub max_tracks: usize,
+    /// Keyframes a track is followed over.
+    pub max_keyframes: usize,
+    /// Side of the matched patch, tracking pixels.
+    pub window_px: usize,
+    /// The ground plane the warp is predicted with, this far below the camera, metres.
+    pub ground_below_m: f64,
+}
+
+impl Default for TiesSection {
+    fn default() -> Self {
+        let d = crate::ties::TieConfig::default();
+        Self {
+            max_tracks: d.max_tracks,
+            max_keyframes: d.max_keyframes,
+            window_px: d.window_px,
+            ground_below_m: d.ground_below_m,
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Clone, Debug, Default, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
@@ -369,6 +400,7 @@ pub struct OnboardConfig {
     pub segmenter: SegmenterSection,
     pub uplink: UplinkSection,
     pub conductors: ConductorsSection,
+    pub ties: TiesSection,
 }
 
 fn deg(rpy: [f64; 3]) -> UnitQuaternion<f64> {
@@ -397,6 +429,18 @@ impl OnboardConfig {
     }
 
     /// Range checks.
+    /// The tie-point tracker's settings.
+    pub fn tie_config(&self) -> crate::ties::TieConfig {
+        let t = &self.ties;
+        crate::ties::TieConfig {
+            max_tracks: t.max_tracks,
+            max_keyframes: t.max_keyframes,
+            window_px: t.window_px,
+            ground_below_m: t.ground_below_m,
+            ..crate::ties::TieConfig::default()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !self.camera_model().is_valid() {
             return Err(invalid("camera", "not a valid camera model"));
@@ -413,6 +457,19 @@ impl OnboardConfig {
         }
         if c.scan_step_cells == 0 {
             return Err(invalid("conductors.scan_step_cells", "must be ≥ 1"));
+        }
+        let t = &self.ties;
+        if t.max_tracks > sagscope_protocol::packets::MAX_TIE_POINTS {
+            return Err(invalid("ties.max_tracks", "at most MAX_TIE_POINTS (64)"));
+        }
+        if t.max_keyframes < 2 {
+            return Err(invalid("ties.max_keyframes", "must be ≥ 2"));
+        }
+        if !(5..=63).contains(&t.window_px) {
+            return Err(invalid("ties.window_px", "must be 5 … 63"));
+        }
+        if !(t.ground_below_m.is_finite() && t.ground_below_m > 0.0) {
+            return Err(invalid("ties.ground_below_m", "must be > 0"));
         }
         let s = &self.spacers;
         if !(s.filter_radius_px.is_finite() && s.filter_radius_px >= 0.0) {
@@ -619,6 +676,24 @@ mod tests {
         assert_eq!(c.centreline_config().scan_step_cells, 4);
         assert!(OnboardConfig::from_toml("[conductors]\nmax_samples = 97\n").is_err());
         assert!(OnboardConfig::from_toml("[conductors]\nscan_step_cells = 0\n").is_err());
+        assert_eq!(c.ties.max_tracks, 40, "tie points on by default");
+        let t =
+            OnboardConfig::from_toml("[ties]\nmax_tracks = 0\nground_below_m = 60.0\n").unwrap();
+        assert_eq!(
+            (t.tie_config().max_tracks, t.tie_config().ground_below_m),
+            (0, 60.0)
+        );
+        for bad in [
+            "max_tracks = 65",
+            "max_keyframes = 1",
+            "window_px = 3",
+            "ground_below_m = -1.0",
+        ] {
+            assert!(
+                OnboardConfig::from_toml(&format!("[ties]\n{bad}\n")).is_err(),
+                "{bad}"
+            );
+        }
         assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = -0.1\n").is_err());
         assert!(OnboardConfig::from_toml("[spacers]\nmerge_share = nan\n").is_err());
         let c = OnboardConfig::from_toml("[spacers]\nmerge_share = 0.0\n").unwrap();

@@ -14,4 +14,5 @@ pub mod soak;
 pub mod source;
 pub mod spacers;
 pub mod telemetry;
+pub mod ties;
 pub mod uplink;

@@ -16,19 +16,22 @@
 use crate::conductors::{CurveSample as CurveSampleFound, ScanAxis, centreline_samples};
 use crate::config::OnboardConfig;
 use crate::detector::Detector;
-use crate::frame::CapturedFrame;
+use crate::frame::{CapturedFrame, RgbFrame};
 use crate::keyframe::{Decision, KeyframeSelector};
+use crate::segment::SegmentationOutput;
 use crate::session::{SessionFile, SessionState, new_session_id};
 use crate::source::{FrameSource, SourceError};
 use crate::spacers::{SpacerDetection, SpacerExtractor};
 use crate::telemetry::pose::{autopilot_time_us, camera_pose_at, vehicle_geodetic_at};
 use crate::telemetry::{CameraPose, PoseUnavailable, SharedTelemetry};
+use crate::ties::{TiePose, TieTracker};
 use crate::uplink::{DatagramLink, SpoolError, SpoolStats, Uplink, UplinkStats};
+use nalgebra::Vector2;
 use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
 use sagscope_protocol::packets::{
     ConductorSamples, CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT,
     Detection, Keyframe, MAX_DETECTIONS, Packet, Pose, STATUS_FLAG_SPOOLING,
-    STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status,
+    STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status, TiePoint, TiePoints,
 };
 use sagscope_protocol::quantize::wire_string;
 use sagscope_protocol::reliability::SenderStats;
@@ -93,6 +96,10 @@ pub struct Counters {
     pub detections_border: AtomicU64,
     /// Conductor centreline samples sent (`[conductors] max_samples`).
     pub curve_samples: AtomicU64,
+    /// Tie-point observations sent (`[ties]`), tracks started, and nanoseconds spent tracking.
+    pub tie_points: AtomicU64,
+    pub tie_tracks_started: AtomicU64,
+    pub ties_ns: AtomicU64,
     /// Tiles the segmenter ran / skipped.
     pub tiles_run: AtomicU64,
     /// Tiles skipped for lack of conductor evidence.
@@ -169,6 +176,9 @@ pub struct CountersSnapshot {
     pub detections_refined: u64,
     pub detections_border: u64,
     pub curve_samples: u64,
+    pub tie_points: u64,
+    pub tie_tracks_started: u64,
+    pub ties_ns: u64,
     pub tiles_run: u64,
     pub tiles_skipped: u64,
     pub detect_ns: u64,
@@ -203,6 +213,9 @@ impl Counters {
             detections_refined: get(&self.detections_refined),
             detections_border: get(&self.detections_border),
             curve_samples: get(&self.curve_samples),
+            tie_points: get(&self.tie_points),
+            tie_tracks_started: get(&self.tie_tracks_started),
+            ties_ns: get(&self.ties_ns),
             tiles_run: get(&self.tiles_run),
             tiles_skipped: get(&self.tiles_skipped),
             detect_ns: get(&self.detect_ns),
@@ -360,6 +373,7 @@ pub fn run_with_counters<L: DatagramLink + 'static>(
         frame_seq_base,
         up_tx,
         header_sent: false,
+        ties: TieTracker::new(config.tie_config(), config.camera_model()),
     };
     if state.local.is_some() {
         state.send_session_header();
@@ -419,6 +433,7 @@ struct MainLoop<'a> {
     frame_seq_base: u32,
     up_tx: SyncSender<ToUplink>,
     header_sent: bool,
+    ties: TieTracker,
 }
 
 impl MainLoop<'_> {
@@ -646,6 +661,12 @@ impl MainLoop<'_> {
                 }
             }
         }
+        self.send_ties(
+            frame_seq,
+            &frame.image,
+            &seg,
+            pose.as_ref().filter(|_| wire_pose.is_some()),
+        );
         self.session.next_frame_seq = frame_seq.saturating_add(1);
         self.persist();
         add(&c.keyframe_ns, started.elapsed().as_nanos() as u64);
@@ -660,6 +681,63 @@ impl MainLoop<'_> {
 
 /// At most `max` of a frame's conductor centreline samples on the wire, spread evenly over them (every
 /// k-th in scan order, so every part of the frame keeps some); out-of-range ones are skipped.
+/// Tie points keep this many segmentation cells (4 px each at stride 4) away from conductors and spacers.
+const TIE_KEEP_OUT_CELLS: i64 = 3;
+
+impl MainLoop<'_> {
+    /// Tracks the tie points into this keyframe and sends them; a pose-less keyframe ends every track.
+    fn send_ties(
+        &mut self,
+        frame_seq: u32,
+        image: &RgbFrame,
+        seg: &SegmentationOutput,
+        pose: Option<&CameraPose>,
+    ) {
+        let Some(p) = pose else {
+            self.ties.reset();
+            return;
+        };
+        let started = Instant::now();
+        let pose = TiePose {
+            centre_m: p.camera_centre_enu_m,
+            world_from_camera: p.world_from_camera,
+        };
+        // Not ground: any conductor or spacer cell within `TIE_KEEP_OUT_CELLS` of the pixel's cell.
+        let keep_out = |p: Vector2<f64>| {
+            let stride = f64::from(seg.stride.max(1));
+            let (col, row) = ((p.x / stride) as i64, (p.y / stride) as i64);
+            (-TIE_KEEP_OUT_CELLS..=TIE_KEEP_OUT_CELLS).any(|dr| {
+                (-TIE_KEEP_OUT_CELLS..=TIE_KEEP_OUT_CELLS).any(|dc| {
+                    let (c, r) = (col + dc, row + dr);
+                    c >= 0 && r >= 0 && seg.class_at(c as u32, r as u32).is_some_and(|k| k != 0)
+                })
+            })
+        };
+        let Ok((found, stats)) = self.ties.step(image, &pose, &keep_out) else {
+            return;
+        };
+        let c = &self.counters;
+        add(&c.ties_ns, started.elapsed().as_nanos() as u64);
+        add(&c.tie_tracks_started, stats.started as u64);
+        let wire: Vec<TiePoint> = found
+            .iter()
+            .filter_map(|o| TiePoint::from_domain(o.track, &o.pixel).ok())
+            .collect();
+        if wire.is_empty() {
+            return;
+        }
+        let (packet, _) = TiePoints::new(frame_seq, &wire);
+        add(&c.tie_points, packet.points.len() as u64);
+        if self
+            .up_tx
+            .send(ToUplink::Reliable(Box::new(Packet::Ties(packet))))
+            .is_err()
+        {
+            tracing::warn!("uplink thread gone");
+        }
+    }
+}
+
 pub fn wire_curve_samples(samples: &[CurveSampleFound], max: usize) -> Vec<CurveSample> {
     if max == 0 || samples.is_empty() {
         return Vec::new();

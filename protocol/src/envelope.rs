@@ -7,7 +7,7 @@
 //! the same checks, so nothing we send can be refused by our own decoder.
 
 use crate::packets::{
-    DETECTION_FLAGS_KNOWN, Keyframe, MAX_DETECTIONS, Packet, SeqRange, SessionHeader,
+    DETECTION_FLAGS_KNOWN, Keyframe, MAX_DETECTIONS, Packet, SeqRange, SessionHeader, TiePoints,
 };
 
 /// Version byte that opens every encoded packet. Bump it on any change of the format.
@@ -148,7 +148,21 @@ pub fn validate(packet: &Packet) -> Result<(), InvalidPacket> {
         Packet::Nack(nack) => validate_ranges(&nack.missing),
         // Every u16 position and every weight/flag byte is a valid curve sample.
         Packet::Status(_) | Packet::Sync(_) | Packet::Conductors(_) => Ok(()),
+        Packet::Ties(ties) => validate_ties(ties),
     }
+}
+
+/// A keyframe has at most one observation of a track.
+fn validate_ties(ties: &TiePoints) -> Result<(), InvalidPacket> {
+    let points = &ties.points;
+    for (i, p) in points.iter().enumerate() {
+        if points[..i].iter().any(|q| q.track == p.track) {
+            return Err(InvalidPacket::OutOfRange {
+                field: "ties.track (repeated)",
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Squared norm bounds of a quantized unit quaternion (|q| within 0.98..1.02 of 32767).

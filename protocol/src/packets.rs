@@ -15,6 +15,7 @@
 //! | [`SessionHeader`] | air → ground | yes, re-sent periodically | survey origin, camera model, model id |
 //! | [`Keyframe`] | air → ground | yes | pose + spacer detections of one frame |
 //! | [`ConductorSamples`] | air → ground | yes | where the conductors cross a keyframe's scan lines |
+//! | [`TiePoints`] | air → ground | yes | ground features tracked across keyframes (tie points) |
 //! | [`Status`] | air → ground | no | onboard health |
 //! | [`Sync`] | air → ground | no | sender's window, lets a restarted ground resynchronise |
 //! | [`Ack`] / [`Nack`] | ground → air | no | selective-repeat feedback |
@@ -28,6 +29,8 @@ pub const MAX_DETECTIONS: usize = 32;
 /// Most conductor centreline samples one [`ConductorSamples`] packet carries (5 bytes each: 96 fill five
 /// datagrams).
 pub const MAX_CURVE_SAMPLES: usize = 96;
+/// Most tie-point observations one [`TiePoints`] packet carries (6 bytes each: 64 fill four datagrams).
+pub const MAX_TIE_POINTS: usize = 64;
 /// Most sequence ranges in one [`Ack`] or [`Nack`].
 pub const MAX_RANGES: usize = 8;
 /// Longest model version string in a [`SessionHeader`], bytes of UTF-8.
@@ -73,6 +76,8 @@ pub enum Packet {
     Sync(Sync),
     /// Variant tag 6.
     Conductors(ConductorSamples),
+    /// Variant tag 7.
+    Ties(TiePoints),
 }
 
 impl Packet {
@@ -86,6 +91,7 @@ impl Packet {
             Packet::Status(_) => "status",
             Packet::Sync(_) => "sync",
             Packet::Conductors(_) => "conductors",
+            Packet::Ties(_) => "ties",
         }
     }
 
@@ -93,7 +99,10 @@ impl Packet {
     pub fn is_reliable(&self) -> bool {
         matches!(
             self,
-            Packet::SessionHeader(_) | Packet::Keyframe(_) | Packet::Conductors(_)
+            Packet::SessionHeader(_)
+                | Packet::Keyframe(_)
+                | Packet::Conductors(_)
+                | Packet::Ties(_)
         )
     }
 }
@@ -232,6 +241,32 @@ pub struct ConductorSamples {
     pub frame_seq: u32,
     /// Samples, at most [`MAX_CURVE_SAMPLES`].
     pub samples: Vec<CurveSample, MAX_CURVE_SAMPLES>,
+}
+
+/// Where one tracked ground feature appears in a keyframe, in observed (distorted) pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TiePoint {
+    /// The feature's track, wrapping: observations of one track share it, and the ground tells reused ids
+    /// apart by the keyframes between them. 2 fixed bytes.
+    #[serde(with = "fixed_u16")]
+    pub track: u16,
+    /// Column, 1/16 pixel (pixel origin = centre of top-left pixel, as [`Detection`]); 2 fixed bytes.
+    #[serde(with = "fixed_u16")]
+    pub u_16th_px: u16,
+    /// Row, 1/16 pixel; 2 fixed bytes.
+    #[serde(with = "fixed_u16")]
+    pub v_16th_px: u16,
+}
+
+/// The tie points of one keyframe, sent after it on the reliable channel: ground features the onboard tracks
+/// from keyframe to keyframe (`sagscope_firmware::ties`), points of the ground's bundle adjustment that tie
+/// the keyframes' attitudes together.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TiePoints {
+    /// The [`Keyframe::frame_seq`] they belong to (its pose is theirs).
+    pub frame_seq: u32,
+    /// Observations, at most [`MAX_TIE_POINTS`], one a track.
+    pub points: Vec<TiePoint, MAX_TIE_POINTS>,
 }
 
 /// Inclusive range of reliable-channel sequence numbers `first..=last`.

@@ -15,7 +15,8 @@ use crate::envelope::check_quat_i16;
 use crate::packets::{
     CURVE_SAMPLE_COLUMN, CURVE_SAMPLE_WEIGHT_MASK, CURVE_WEIGHT_STEPS_PER_CELL, ConductorSamples,
     CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, DETECTION_FLAGS_KNOWN,
-    Detection, Keyframe, MAX_CURVE_SAMPLES, MAX_DETECTIONS, Pose,
+    Detection, Keyframe, MAX_CURVE_SAMPLES, MAX_DETECTIONS, MAX_TIE_POINTS, Pose, TiePoint,
+    TiePoints,
 };
 
 /// A domain value that cannot be put on the wire (or a wire value that has no domain meaning).
@@ -371,6 +372,45 @@ impl ConductorSamples {
                 samples: out,
             },
             samples.len() - kept,
+        )
+    }
+}
+
+impl TiePoint {
+    /// Quantize an observation of track `track` at `position_px` (observed pixels).
+    pub fn from_domain(track: u16, position_px: &Vector2<f64>) -> Result<Self, ValueError> {
+        let max = Detection::MAX_CENTROID_PX;
+        Ok(TiePoint {
+            track,
+            u_16th_px: quantize("tie_u_px", position_px.x, CENTROID_STEPS_PER_PX, 0.0, max)? as u16,
+            v_16th_px: quantize("tie_v_px", position_px.y, CENTROID_STEPS_PER_PX, 0.0, max)? as u16,
+        })
+    }
+
+    /// Position in observed (distorted) pixel coordinates.
+    pub fn position_px(&self) -> Vector2<f64> {
+        Vector2::new(
+            f64::from(self.u_16th_px) / CENTROID_STEPS_PER_PX,
+            f64::from(self.v_16th_px) / CENTROID_STEPS_PER_PX,
+        )
+    }
+}
+
+impl TiePoints {
+    /// The first [`MAX_TIE_POINTS`] of `points` for keyframe `frame_seq`, and how many did not fit.
+    pub fn new(frame_seq: u32, points: &[TiePoint]) -> (Self, usize) {
+        let kept = points.len().min(MAX_TIE_POINTS);
+        let mut out = Vec::new();
+        for p in &points[..kept] {
+            // `kept` ≤ the capacity, so this cannot fail.
+            let _ = out.push(*p);
+        }
+        (
+            TiePoints {
+                frame_seq,
+                points: out,
+            },
+            points.len() - kept,
         )
     }
 }

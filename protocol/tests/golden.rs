@@ -284,6 +284,54 @@ fn conductor_samples() {
     assert!(full.is_reliable());
 }
 
+#[test]
+fn tie_points() {
+    let packet = Packet::Ties(TiePoints {
+        frame_seq: 300,
+        points: heapless::Vec::from_slice(&[
+            TiePoint {
+                track: 7,
+                u_16th_px: 1000 * 16 + 5, // 1000.3125 px
+                v_16th_px: 500 * 16 + 8,  // 500.5 px
+            },
+            TiePoint {
+                track: 0xfffe,
+                u_16th_px: 16 * 16 + 8,
+                v_16th_px: 2000 * 16 + 1,
+            },
+        ])
+        .unwrap(),
+    });
+    let expected = cat(&[
+        &[PROTOCOL_VERSION],
+        &[0x07],       // Packet::Ties
+        &[0xac, 0x02], // frame_seq 300, varint
+        &[0x02],       // 2 points
+        &[0x07, 0x00], // track 7, u16 LE (fixed)
+        &[0x85, 0x3e], // u = 16005
+        &[0x48, 0x1f], // v = 8008
+        &[0xfe, 0xff], // track 65534
+        &[0x08, 0x01], // u = 264
+        &[0x01, 0x7d], // v = 32001
+    ]);
+    check(&packet, &expected);
+    // 64 points (the most) with the largest frame_seq: one envelope, four datagrams.
+    let full = Packet::Ties(TiePoints {
+        frame_seq: u32::MAX,
+        points: (0..MAX_TIE_POINTS as u16)
+            .map(|k| TiePoint {
+                track: u16::MAX - k,
+                u_16th_px: u16::MAX,
+                v_16th_px: u16::MAX,
+            })
+            .collect(),
+    });
+    let bytes = encoded(&full);
+    assert_eq!(bytes.len(), 1 + 1 + 5 + 1 + 6 * MAX_TIE_POINTS);
+    assert_eq!(fragment::fragment_count(bytes.len()), 4);
+    assert!(full.is_reliable());
+}
+
 pub fn sample_session_header() -> SessionHeader {
     SessionHeader {
         session_id: 42,

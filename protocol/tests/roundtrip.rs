@@ -82,6 +82,24 @@ fn arb_conductor_samples() -> impl Strategy<Value = ConductorSamples> {
         })
 }
 
+fn arb_tie_points() -> impl Strategy<Value = TiePoints> {
+    (
+        any::<u32>(),
+        proptest::collection::btree_map(any::<u16>(), any::<(u16, u16)>(), 0..=MAX_TIE_POINTS),
+    )
+        .prop_map(|(frame_seq, points)| {
+            let points: Vec<TiePoint> = points
+                .into_iter()
+                .map(|(track, (u, v))| TiePoint {
+                    track,
+                    u_16th_px: u,
+                    v_16th_px: v,
+                })
+                .collect();
+            TiePoints::new(frame_seq, &points).0
+        })
+}
+
 fn arb_ranges() -> impl Strategy<Value = heapless::Vec<SeqRange, MAX_RANGES>> {
     proptest::collection::vec((any::<u32>(), 0u32..1000), 0..=MAX_RANGES).prop_map(|ranges| {
         ranges
@@ -98,6 +116,7 @@ fn arb_packet() -> impl Strategy<Value = Packet> {
     prop_oneof![
         arb_keyframe().prop_map(Packet::Keyframe),
         arb_conductor_samples().prop_map(Packet::Conductors),
+        arb_tie_points().prop_map(Packet::Ties),
         (any::<u16>(), any::<u32>(), arb_ranges()).prop_map(|(epoch, next_expected, received)| {
             Packet::Ack(Ack {
                 epoch,
@@ -277,6 +296,29 @@ fn conversions_reject_bad_values() {
     assert_eq!(row.weight(), 1.25);
     let (packet, left_out) = ConductorSamples::new(7, &[row; MAX_CURVE_SAMPLES + 3]);
     assert_eq!((packet.samples.len(), left_out), (MAX_CURVE_SAMPLES, 3));
+
+    assert!(TiePoint::from_domain(1, &Vector2::new(f64::NAN, 1.0)).is_err());
+    assert!(TiePoint::from_domain(1, &Vector2::new(-0.1, 1.0)).is_err());
+    assert!(TiePoint::from_domain(1, &Vector2::new(1.0, 4096.5)).is_err());
+    let t = TiePoint::from_domain(9, &Vector2::new(1000.3, 20.5)).unwrap();
+    assert_eq!(t.track, 9);
+    assert!((t.position_px() - Vector2::new(1000.3, 20.5)).norm() <= 1.0 / 32.0);
+    let points: Vec<TiePoint> = (0..MAX_TIE_POINTS as u16 + 2)
+        .map(|k| TiePoint { track: k, ..t })
+        .collect();
+    let (packet, left_out) = TiePoints::new(7, &points);
+    assert_eq!((packet.points.len(), left_out), (MAX_TIE_POINTS, 2));
+}
+
+#[test]
+fn a_track_seen_twice_in_one_keyframe_is_refused() {
+    let t = TiePoint::from_domain(3, &Vector2::new(10.0, 20.0)).unwrap();
+    let twice = Packet::Ties(TiePoints::new(5, &[t, TiePoint { track: 4, ..t }, t]).0);
+    let mut buf = [0u8; MAX_PACKET_LEN];
+    assert!(matches!(
+        encode(&twice, &mut buf),
+        Err(EncodeError::Invalid(InvalidPacket::OutOfRange { .. }))
+    ));
 }
 
 #[test]

@@ -81,12 +81,23 @@ pub struct Scenario {
 }
 
 /// `[onboard]`: what the survey's onboard program does beyond the scenario's camera and sensors.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnboardSpec {
     /// Conductor centreline samples sent after each keyframe (the onboard's `[conductors] max_samples`;
     /// 0, the default: none).
     pub conductor_samples: usize,
+    /// Live tie-point tracks (the onboard's `[ties] max_tracks`; 0: none sent).
+    pub tie_points: usize,
+}
+
+impl Default for OnboardSpec {
+    fn default() -> Self {
+        Self {
+            conductor_samples: 0,
+            tie_points: 40,
+        }
+    }
 }
 
 /// WGS84 origin of the local ENU frame.

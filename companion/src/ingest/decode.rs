@@ -40,6 +40,7 @@ pub fn content_of(packet: &Packet) -> Result<PacketContent, ConvertError> {
         Packet::Keyframe(k) => PacketContent::Keyframe(keyframe(k, 0)?),
         Packet::Status(s) => PacketContent::Status(status(s)),
         Packet::Conductors(_) => PacketContent::Conductors,
+        Packet::Ties(_) => PacketContent::Ties,
         Packet::Sync(_) => PacketContent::Other,
         Packet::Ack(_) | Packet::Nack(_) => {
             return Err(ConvertError::UnexpectedKind {

@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2};
 use sagscope_protocol::geodesy::LocalFrame;
 
 use super::solver::{AdjustedPose, SolveOutcome, SolverError, SurveySolver};
-use super::survey::{solve_curve_samples, solve_keyframes, solve_seqs};
+use super::survey::{solve_curve_samples, solve_keyframes, solve_seqs, solve_tie_tracks};
 use crate::curves::{CurveConfig, CurveStats, PhaseCurve, control_points};
 use crate::ledger::{LedgerEnu, TowerLedger};
 use crate::report::SpanReport;
@@ -18,7 +18,9 @@ use crate::solve::{
 use crate::span::{
     AttachHeight, Attachments, GroundModel, SharedError, SpanConfig, SpanPoint, fit_span_shared,
 };
-use crate::store::{ConductorSamplesRecord, KeyframeRecord, SessionRecord, SpanRecord};
+use crate::store::{
+    ConductorSamplesRecord, KeyframeRecord, SessionRecord, SpanRecord, TiePointsRecord,
+};
 
 /// Reference sags (span from 1, phase name) → metres, e.g. from the sim's `truth.json`.
 pub type ReferenceSags = BTreeMap<(u32, String), f64>;
@@ -48,6 +50,7 @@ impl SurveySolver for PipelineSolver {
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
         samples: &[ConductorSamplesRecord],
+        ties: &[TiePointsRecord],
     ) -> Result<SolveOutcome, SolverError> {
         let frame = LocalFrame::new(session.header.origin);
         let ledger = self.ledger.to_enu(&frame);
@@ -58,6 +61,7 @@ impl SurveySolver for PipelineSolver {
             keyframes: solve_keyframes(keyframes),
             ledger: ledger.clone(),
             control_points: Vec::new(),
+            tie_tracks: solve_tie_tracks(keyframes, ties),
         };
         let ground = match &self.terrain_csv {
             Some(text) => Some(
@@ -169,6 +173,13 @@ fn solve_summary(
         counts["n_kept_in_adjustment"] = st.n_control_observations.into();
         counts["rms_px"] = st.control_rms_px.into();
         summary["curve_samples"] = counts;
+    }
+    if st.n_tie_observations > 0 {
+        summary["tie_points"] = serde_json::json!({
+            "n_tracks": st.n_tie_tracks,
+            "n_observations": st.n_tie_observations,
+            "rms_px": st.tie_rms_px,
+        });
     }
     summary
 }

@@ -4,7 +4,8 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::store::{
-    ConductorSamplesRecord, KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store, StoreError,
+    ConductorSamplesRecord, KeyframeRecord, SessionId, SessionRecord, SpanRecord, Store,
+    StoreError, TiePointsRecord,
 };
 
 /// What one solve of a session produced.
@@ -44,13 +45,14 @@ pub trait SurveySolver: Send {
     /// Settings to store with each solution (so a solution says how it was made).
     fn settings(&self) -> serde_json::Value;
 
-    /// Solves one session from all its keyframes (capture-time order, without repeats) and their conductor
-    /// samples (any order; those of keyframes not in `keyframes` are ignored).
+    /// Solves one session from all its keyframes (capture-time order, without repeats), their conductor
+    /// samples and their tie points (any order; those of keyframes not in `keyframes` are ignored).
     fn solve(
         &mut self,
         session: &SessionRecord,
         keyframes: &[KeyframeRecord],
         samples: &[ConductorSamplesRecord],
+        ties: &[TiePointsRecord],
     ) -> Result<SolveOutcome, SolverError>;
 }
 
@@ -84,14 +86,18 @@ pub fn solve_session(
 ) -> Result<SessionSolution, SolveSessionError> {
     let record = store.session(session)?;
     let keyframes = store.keyframes(session)?;
-    // The samples refine the solve but are not needed for it: a stored packet that no longer decodes costs
-    // the samples, never the solution.
+    // The samples and tie points refine the solve but are not needed for it: a stored packet that no longer
+    // decodes costs them, never the solution.
     let samples = store.conductor_samples(session).unwrap_or_else(|e| {
         tracing::warn!(session, error = %e, "conductor samples left out of the solve");
         Vec::new()
     });
+    let ties = store.tie_points(session).unwrap_or_else(|e| {
+        tracing::warn!(session, error = %e, "tie points left out of the solve");
+        Vec::new()
+    });
     let outcome = solver
-        .solve(&record, &keyframes, &samples)
+        .solve(&record, &keyframes, &samples, &ties)
         .map_err(|source| SolveSessionError::Solver { session, source })?;
     let n_keyframes = u32::try_from(keyframes.len()).unwrap_or(u32::MAX);
     let solution_id = store.insert_solution(

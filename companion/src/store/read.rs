@@ -95,6 +95,33 @@ impl Store {
         Ok(frames)
     }
 
+    /// The stored packets of one content kind of a session, decoded, with their stream's epoch, by stream and
+    /// sequence.
+    fn decoded_packets(
+        &self,
+        session: SessionId,
+        kind: &'static str,
+    ) -> Result<Vec<(u16, sagscope_protocol::packets::Packet)>, StoreError> {
+        let mut stmt = self.conn.prepare_cached(
+            "SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id
+             WHERE s.session_id = ?1 AND p.kind = ?2 ORDER BY s.id, p.seq",
+        )?;
+        let mut rows = stmt.query(params![session, kind])?;
+        let mut out = Vec::new();
+        while let Some(r) = rows.next()? {
+            let epoch = checked_u16(r.get(0)?, "epoch")?;
+            let payload: Vec<u8> = r.get(1)?;
+            let packet = sagscope_protocol::envelope::decode(&payload).map_err(|e| {
+                StoreError::UndecodablePacket {
+                    kind,
+                    reason: e.to_string(),
+                }
+            })?;
+            out.push((epoch, packet));
+        }
+        Ok(out)
+    }
+
     /// The conductor centreline samples of a session's keyframes, decoded from their stored packets, by
     /// stream and sequence (a keyframe re-sent under a new epoch may bring its samples twice: join on
     /// `(epoch, frame_id)` with [`Store::keyframes`]).
@@ -102,43 +129,68 @@ impl Store {
         &self,
         session: SessionId,
     ) -> Result<Vec<ConductorSamplesRecord>, StoreError> {
-        let mut stmt = self.conn.prepare_cached(
-            "SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id
-             WHERE s.session_id = ?1 AND p.kind = ?2 ORDER BY s.id, p.seq",
-        )?;
-        let mut rows = stmt.query(params![session, PacketContent::Conductors.kind()])?;
-        let mut out = Vec::new();
-        while let Some(r) = rows.next()? {
-            let epoch = checked_u16(r.get(0)?, "epoch")?;
-            let payload: Vec<u8> = r.get(1)?;
-            let undecodable = |reason: String| StoreError::UndecodablePacket {
-                kind: PacketContent::Conductors.kind(),
-                reason,
-            };
-            let packet = sagscope_protocol::envelope::decode(&payload)
-                .map_err(|e| undecodable(e.to_string()))?;
-            let sagscope_protocol::packets::Packet::Conductors(c) = packet else {
-                return Err(undecodable(format!("it is a {} packet", packet.kind())));
-            };
-            out.push(ConductorSamplesRecord {
-                epoch,
-                frame_id: c.frame_seq,
-                samples: c
-                    .samples
-                    .iter()
-                    .map(|s| {
-                        let p = s.position_px();
-                        CurveSampleRecord {
-                            u_px: p.x,
-                            v_px: p.y,
-                            column: s.is_column(),
-                            weight: s.weight(),
-                        }
-                    })
-                    .collect(),
-            });
-        }
-        Ok(out)
+        let kind = PacketContent::Conductors.kind();
+        self.decoded_packets(session, kind)?
+            .into_iter()
+            .map(|(epoch, packet)| {
+                let sagscope_protocol::packets::Packet::Conductors(c) = packet else {
+                    return Err(StoreError::UndecodablePacket {
+                        kind,
+                        reason: format!("it is a {} packet", packet.kind()),
+                    });
+                };
+                Ok(ConductorSamplesRecord {
+                    epoch,
+                    frame_id: c.frame_seq,
+                    samples: c
+                        .samples
+                        .iter()
+                        .map(|s| {
+                            let p = s.position_px();
+                            CurveSampleRecord {
+                                u_px: p.x,
+                                v_px: p.y,
+                                column: s.is_column(),
+                                weight: s.weight(),
+                            }
+                        })
+                        .collect(),
+                })
+            })
+            .collect()
+    }
+
+    /// The tie points of a session's keyframes, decoded from their stored packets, by stream and sequence
+    /// (joined to [`Store::keyframes`] on `(epoch, frame_id)`, as the conductor samples).
+    pub fn tie_points(&self, session: SessionId) -> Result<Vec<TiePointsRecord>, StoreError> {
+        let kind = PacketContent::Ties.kind();
+        self.decoded_packets(session, kind)?
+            .into_iter()
+            .map(|(epoch, packet)| {
+                let sagscope_protocol::packets::Packet::Ties(t) = packet else {
+                    return Err(StoreError::UndecodablePacket {
+                        kind,
+                        reason: format!("it is a {} packet", packet.kind()),
+                    });
+                };
+                Ok(TiePointsRecord {
+                    epoch,
+                    frame_id: t.frame_seq,
+                    points: t
+                        .points
+                        .iter()
+                        .map(|p| {
+                            let px = p.position_px();
+                            TiePointRecord {
+                                track: p.track,
+                                u_px: px.x,
+                                v_px: px.y,
+                            }
+                        })
+                        .collect(),
+                })
+            })
+            .collect()
     }
 
     /// Every accepted packet, by stream (first seen first), reliable channel first, then sequence.

@@ -113,6 +113,24 @@ pub struct CurveSampleRecord {
     pub weight: f64,
 }
 
+/// One keyframe's tie points, decoded from their stored packet: ground features the onboard tracks over
+/// keyframes; the solve makes them free points of the adjustment (`crate::solve::TieTrack`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TiePointsRecord {
+    /// Sender epoch; with `frame_id` it names the keyframe whose pose is theirs.
+    pub epoch: u16,
+    pub frame_id: u32,
+    pub points: Vec<TiePointRecord>,
+}
+
+/// Where one tracked feature appears in a keyframe (observed pixels); `track` wraps at 65536.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiePointRecord {
+    pub track: u16,
+    pub u_px: f64,
+    pub v_px: f64,
+}
+
 /// A status report of the vehicle (JSON object of the onboard's counters).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StatusRecord {
@@ -130,6 +148,8 @@ pub enum PacketContent {
     /// A keyframe's conductor centreline samples (`kind` "conductors"), stored raw only: nothing reads them
     /// yet (they are for observing the conductors as image curves, docs/accuracy.md session 20).
     Conductors,
+    /// A keyframe's tie points (`kind` "ties"), stored raw and read by [`crate::store::Store::tie_points`].
+    Ties,
     /// Valid but carrying nothing the store decodes further; still stored raw.
     Other,
     /// Delivered by the reliability layer (so acknowledged) but not decodable; kept raw for forensics.
@@ -144,6 +164,7 @@ impl PacketContent {
             PacketContent::Keyframe(_) => "keyframe",
             PacketContent::Status(_) => "status",
             PacketContent::Conductors => "conductors",
+            PacketContent::Ties => "ties",
             PacketContent::Other => "other",
             PacketContent::Invalid => "invalid",
         }

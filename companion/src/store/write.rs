@@ -85,7 +85,10 @@ impl Store {
                     }
                 }
                 PacketContent::Status(status) => put_status(&tx, stream, packet.seq, status)?,
-                PacketContent::Conductors | PacketContent::Other | PacketContent::Invalid => {}
+                PacketContent::Conductors
+                | PacketContent::Ties
+                | PacketContent::Other
+                | PacketContent::Invalid => {}
             }
         }
         tx.commit()?;

@@ -8,7 +8,7 @@
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use sagscope_companion::ledger::{LedgerEnu, Tower, TowerEnu, TowerLedger};
 use sagscope_companion::solve::{
-    ControlPoint, Detection, FixType, Keyframe, SurveyInput, detection_flags,
+    ControlPoint, Detection, FixType, Keyframe, SurveyInput, TieTrack, detection_flags,
 };
 use sagscope_protocol::camera::CameraModel;
 use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
@@ -362,6 +362,7 @@ pub fn generate(p: &SceneParams) -> Scene {
                     .collect(),
                 None => Vec::new(),
             },
+            tie_tracks: Vec::new(),
         },
         truth,
         true_attitudes,
@@ -384,5 +385,51 @@ pub fn geodetic_ledger(scene: &Scene, origin: Geodetic) -> TowerLedger {
                 attach_heights_m: t.attach_heights_m.clone(),
             })
             .collect(),
+    }
+}
+
+/// Adds tie tracks to a scene (`SurveyInput::tie_tracks`): at every keyframe `per_keyframe` new ground points
+/// (where the true rays of random pixels meet the ground, z = 0), each observed with σ `sigma_px` by the true
+/// camera in that keyframe and the next ones of its pass while in view, up to `track_len` keyframes — the
+/// onboard tracker's output, without its outliers. Its own random stream.
+pub fn add_tie_tracks(
+    scene: &mut Scene,
+    per_keyframe: usize,
+    track_len: usize,
+    sigma_px: f64,
+    seed: u64,
+) {
+    let mut rng = Rng::new(seed ^ 0x7113_7ACC);
+    let camera = scene.input.camera;
+    let n = scene.input.keyframes.len();
+    let (w, h) = (f64::from(camera.width_px), f64::from(camera.height_px));
+    for k in 0..n {
+        let (q, c) = (scene.true_attitudes[k], scene.true_centres[k]);
+        for _ in 0..per_keyframe {
+            let px = Vector2::new(rng.uniform() * (w - 1.0), rng.uniform() * (h - 1.0));
+            let Some(ray) = camera.ray(px) else { continue };
+            let d = q * ray;
+            if d.z > -0.05 {
+                continue;
+            }
+            let x = c + d * (-c.z / d.z);
+            let mut observations = Vec::new();
+            for j in k..(k + track_len).min(n) {
+                // Same pass: the keyframes of a pass are 500 ms apart, a pass turns the camera round.
+                if j > k && scene.true_attitudes[j].angle_to(&q) > 0.2 {
+                    break;
+                }
+                let pc =
+                    scene.true_attitudes[j].inverse_transform_vector(&(x - scene.true_centres[j]));
+                let Some(p) = camera.project(&pc).filter(|p| camera.contains(*p)) else {
+                    break;
+                };
+                let noisy = p + Vector2::new(rng.normal(), rng.normal()) * sigma_px;
+                observations.push((scene.input.keyframes[j].seq, noisy));
+            }
+            if observations.len() >= 3 {
+                scene.input.tie_tracks.push(TieTrack { observations });
+            }
+        }
     }
 }

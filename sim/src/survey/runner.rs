@@ -127,10 +127,15 @@ fn free_udp_port() -> Result<u16> {
 /// spacing, the jitter dropped every third frame of the paper flight: 1045 keyframes of 1584 frames).
 pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
 
+/// Spacing of the attitude-bias knots the ground estimates when the onboard sends tie points (docs/accuracy.md,
+/// session 24: paper seeds 1–5 replayed with tie points at 1 px, knots 60 s: four of five within ±0.5 %).
+pub const TIE_POINT_BIAS_KNOT_S: f64 = 60.0;
+
 /// The ground settings the survey gives the ground: the survey preset (why each one:
 /// `sagscope_companion::config::SURVEY_GROUND_TOML`) and, when the scenario's IMU has a slowly varying attitude
 /// bias, its size and correlation time from the data sheet, carried into every sag's σ
-/// (`attitude_bias_in_sigma`; the bias is not estimated); on a windy day (the scenario swings its conductors) the
+/// (`attitude_bias_in_sigma`) and, when the onboard sends tie points, estimated as well (knots
+/// [`TIE_POINT_BIAS_KNOT_S`] apart; without them it is not); on a windy day (the scenario swings its conductors) the
 /// swing model an operator would switch on, at its fixed prior
 /// (`sagscope_companion::config::WINDY_SIGMA_SWING_DEG`, not the scenario's swing).
 pub fn ground_config_toml(s: &Scenario) -> String {
@@ -141,6 +146,12 @@ pub fn ground_config_toml(s: &Scenario) -> String {
             "attitude_bias_in_sigma = true\nsigma_attitude_bias_deg = {:?}\nattitude_bias_tau_s = {:?}\n",
             e.attitude_bias_deg, e.attitude_bias_tau_s
         ));
+        // The onboard's tie points hold the bias: the ground estimates it (knots a minute apart).
+        if s.onboard.tie_points > 0 {
+            toml.push_str(&format!(
+                "attitude_bias_knot_s = {TIE_POINT_BIAS_KNOT_S:?}\n"
+            ));
+        }
     }
     if s.wind.mean_swing_deg != 0.0 || s.wind.swing_amplitude_deg != 0.0 {
         toml.push_str(&format!(
@@ -177,7 +188,8 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         "[camera]\nwidth_px = {}\nheight_px = {}\nf_px = {:?}\nx0_px = {:?}\ny0_px = {:?}\nk1 = {:?}\nk2 = {:?}\n\
          p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\nattitude_sigma_deg = {:?}\n\
          origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[keyframe]\nbaseline_m = {:?}\n\n\
-         [uplink]\ndrain_timeout_ms = 120000\n\n[conductors]\nmax_samples = {}\n",
+         [uplink]\ndrain_timeout_ms = 120000\n\n[conductors]\nmax_samples = {}\n\n\
+         [ties]\nmax_tracks = {}\nground_below_m = {:?}\n",
         c.width_px,
         c.height_px,
         c.f_px,
@@ -194,8 +206,18 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         s.origin.lon_deg,
         s.origin.h_m,
         baseline_m,
-        s.onboard.conductor_samples
+        s.onboard.conductor_samples,
+        s.onboard.tie_points,
+        ground_below_camera_m(s),
     ))
+}
+
+/// How far the flight plan has the camera above the ground: its height above the conductors' attachments plus
+/// their mean height above the ground at the towers (the tie tracker's plane; it need not be exact).
+fn ground_below_camera_m(s: &Scenario) -> f64 {
+    let towers = &s.line.towers;
+    let attach = towers.iter().map(|t| t.attach_h_m).sum::<f64>() / towers.len().max(1) as f64;
+    (s.flight.height_above_attach_m + attach).max(1.0)
 }
 
 struct Ground {
@@ -467,7 +489,8 @@ mod tests {
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
 
     /// The ground gets the survey preset plus the scenario IMU's bias (size and correlation time) for the
-    /// sags' σ and, being windy, the swing model; without a bias or a wind none of it.
+    /// sags' σ, estimated (knots) since the onboard sends tie points, and, being windy, the swing model; without
+    /// a bias or a wind none of it.
     #[test]
     fn the_ground_gets_the_imu_bias_for_the_sigma() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/harsh.toml");
@@ -484,8 +507,29 @@ mod tests {
         assert_eq!(g.sigma_attitude_bias_deg, s.sensors.attitude_bias_deg);
         assert_eq!(g.attitude_bias_tau_s, s.sensors.attitude_bias_tau_s);
         assert_eq!(
-            g.attitude_bias_knot_s, 0.0,
-            "the bias is carried, not estimated"
+            g.attitude_bias_knot_s, TIE_POINT_BIAS_KNOT_S,
+            "with the onboard's tie points the bias is estimated"
+        );
+        assert!(g.tie_points);
+        let onboard = OnboardConfig::from_toml(&onboard_config_toml(&s).unwrap()).unwrap();
+        assert_eq!(onboard.ties.max_tracks, 40);
+        assert_eq!(
+            onboard.ties.ground_below_m, 45.0,
+            "10 m over the harsh line's 35 m attachments"
+        );
+        let no_ties = Scenario {
+            onboard: crate::scenario::OnboardSpec {
+                tie_points: 0,
+                ..s.onboard
+            },
+            ..s.clone()
+        };
+        let g0 = GroundSettings::from_toml(&ground_config_toml(&no_ties))
+            .unwrap()
+            .solve;
+        assert_eq!(
+            g0.attitude_bias_knot_s, 0.0,
+            "without them the bias is carried, not estimated"
         );
         let preset = GroundSettings::from_toml(sagscope_companion::config::SURVEY_GROUND_TOML)
             .unwrap()
@@ -524,6 +568,7 @@ mod tests {
         let too_many = Scenario {
             onboard: crate::scenario::OnboardSpec {
                 conductor_samples: 500,
+                ..s.onboard
             },
             ..s
         };
