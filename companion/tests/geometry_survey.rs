@@ -677,14 +677,17 @@ fn solve_rms_up(scene: &geometry_scene::Scene, knots: bool) -> (f64, SurveySolut
         sol.spacers.len(),
         scene.truth.len()
     );
-    let m = matches(&sol, &scene.truth);
-    let rms = (m
-        .iter()
+    (rms_up(&sol, scene), sol)
+}
+
+/// RMS vertical error of the recovered spacers, each against the nearest true spacer, metres.
+fn rms_up(sol: &SurveySolution, scene: &geometry_scene::Scene) -> f64 {
+    let m = matches(sol, &scene.truth);
+    (m.iter()
         .map(|&(i, j, _)| (sol.spacers[i].position_m.z - scene.truth[j].2.z).powi(2))
         .sum::<f64>()
         / m.len() as f64)
-        .sqrt();
-    (rms, sol)
+        .sqrt()
 }
 
 /// Control points (`SurveyInput::control_points`): the attachments at the towers, known to 5 cm along the line,
@@ -916,15 +919,7 @@ fn tie_points_hold_a_wandering_tilt() {
         },
     )
     .unwrap();
-    let rms_up = |sol: &SurveySolution| {
-        let m = matches(sol, &scene.truth);
-        (m.iter()
-            .map(|&(i, j, _)| (sol.spacers[i].position_m.z - scene.truth[j].2.z).powi(2))
-            .sum::<f64>()
-            / m.len() as f64)
-            .sqrt()
-    };
-    let (up0, up1) = (rms_up(&without), rms_up(&with));
+    let (up0, up1) = (rms_up(&without, &scene), rms_up(&with, &scene));
     let (tilt0, tilt1) = (
         tilt_rms_mrad(&without, &scene),
         tilt_rms_mrad(&with, &scene),
@@ -942,7 +937,8 @@ fn tie_points_hold_a_wandering_tilt() {
     );
     assert_eq!(off.stats.n_tie_observations, 0);
     assert!(with.stats.n_tie_observations > n_obs * 9 / 10);
-    assert!(with.stats.tie_rms_px < 0.6, "{}", with.stats.tie_rms_px);
+    // 0.5 px a coordinate: 0.71 px a residual before the fit takes its share.
+    assert!(with.stats.tie_rms_px < 0.75, "{}", with.stats.tie_rms_px);
     assert!(tilt1 < 0.6 * tilt0, "tilt {tilt1} vs {tilt0}");
     assert!(up1 < 0.8 * up0, "dU {up1} vs {up0}");
     // An observation in no keyframe, a non-finite pixel: errors that name the track.

@@ -13,7 +13,8 @@ use sagscope_protocol::carrier::{Carrier, CarrierConfig, CarrierStats, SigningKe
 use sagscope_protocol::envelope;
 use sagscope_protocol::fragment::{self, MessageKey};
 use sagscope_protocol::packets::{
-    ConductorSamples, CurveSample, Detection, GeodeticOrigin, Keyframe, Packet, Pose, SessionHeader,
+    ConductorSamples, CurveSample, Detection, GeodeticOrigin, Keyframe, Packet, Pose,
+    SessionHeader, TiePoint, TiePoints,
 };
 
 fn sample_packets() -> Vec<Packet> {
@@ -61,10 +62,20 @@ fn sample_packets() -> Vec<Packet> {
         })
         .collect();
     let (conductors, _) = ConductorSamples::new(12, &samples);
+    // Its tie points: 30 tracked ground features, a message of two datagrams.
+    let points: Vec<TiePoint> = (0..30u16)
+        .map(|k| TiePoint {
+            track: 500 + k,
+            u_16th_px: 16 * (100 + 120 * k),
+            v_16th_px: 16 * (1500 + k) + 3,
+        })
+        .collect();
+    let (ties, _) = TiePoints::new(12, &points);
     vec![
         Packet::SessionHeader(header),
         Packet::Keyframe(keyframe),
         Packet::Conductors(conductors),
+        Packet::Ties(ties),
     ]
 }
 

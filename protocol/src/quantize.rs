@@ -357,22 +357,22 @@ impl CurveSample {
     }
 }
 
+/// The first `N` of `items` as a bounded vector, and how many did not fit.
+fn first_fitting<T: Copy, const N: usize>(items: &[T]) -> (Vec<T, N>, usize) {
+    let kept = items.len().min(N);
+    let mut out = Vec::new();
+    for item in &items[..kept] {
+        // `kept` ≤ the capacity, so this cannot fail.
+        let _ = out.push(*item);
+    }
+    (out, items.len() - kept)
+}
+
 impl ConductorSamples {
     /// The first [`MAX_CURVE_SAMPLES`] of `samples` for keyframe `frame_seq`, and how many did not fit.
     pub fn new(frame_seq: u32, samples: &[CurveSample]) -> (Self, usize) {
-        let kept = samples.len().min(MAX_CURVE_SAMPLES);
-        let mut out = Vec::new();
-        for s in &samples[..kept] {
-            // `kept` ≤ the capacity, so this cannot fail.
-            let _ = out.push(*s);
-        }
-        (
-            ConductorSamples {
-                frame_seq,
-                samples: out,
-            },
-            samples.len() - kept,
-        )
+        let (samples, left_out) = first_fitting::<_, MAX_CURVE_SAMPLES>(samples);
+        (ConductorSamples { frame_seq, samples }, left_out)
     }
 }
 
@@ -399,19 +399,8 @@ impl TiePoint {
 impl TiePoints {
     /// The first [`MAX_TIE_POINTS`] of `points` for keyframe `frame_seq`, and how many did not fit.
     pub fn new(frame_seq: u32, points: &[TiePoint]) -> (Self, usize) {
-        let kept = points.len().min(MAX_TIE_POINTS);
-        let mut out = Vec::new();
-        for p in &points[..kept] {
-            // `kept` ≤ the capacity, so this cannot fail.
-            let _ = out.push(*p);
-        }
-        (
-            TiePoints {
-                frame_seq,
-                points: out,
-            },
-            points.len() - kept,
-        )
+        let (points, left_out) = first_fitting::<_, MAX_TIE_POINTS>(points);
+        (TiePoints { frame_seq, points }, left_out)
     }
 }
 
