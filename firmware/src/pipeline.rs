@@ -638,13 +638,7 @@ impl MainLoop<'_> {
         add(&c.detections, detections.len() as u64);
         add(&c.keyframes, 1);
         add(&c.keyframes_posed, u64::from(wire_pose.is_some()));
-        if self
-            .up_tx
-            .send(ToUplink::Reliable(Box::new(Packet::Keyframe(keyframe))))
-            .is_err()
-        {
-            tracing::warn!("uplink thread gone");
-        }
+        self.send_reliable(Packet::Keyframe(keyframe));
         let max_samples = self.config.conductors.max_samples;
         if max_samples > 0 {
             let found = centreline_samples(&seg, &self.config.centreline_config());
@@ -652,13 +646,7 @@ impl MainLoop<'_> {
             if !wire.is_empty() {
                 let (packet, _) = ConductorSamples::new(frame_seq, &wire);
                 add(&c.curve_samples, packet.samples.len() as u64);
-                if self
-                    .up_tx
-                    .send(ToUplink::Reliable(Box::new(Packet::Conductors(packet))))
-                    .is_err()
-                {
-                    tracing::warn!("uplink thread gone");
-                }
+                self.send_reliable(Packet::Conductors(packet));
             }
         }
         self.send_ties(
@@ -681,6 +669,19 @@ impl MainLoop<'_> {
 
 /// At most `max` of a frame's conductor centreline samples on the wire, spread evenly over them (every
 /// k-th in scan order, so every part of the frame keeps some); out-of-range ones are skipped.
+impl MainLoop<'_> {
+    /// Queues a packet on the reliable channel.
+    fn send_reliable(&self, packet: Packet) {
+        if self
+            .up_tx
+            .send(ToUplink::Reliable(Box::new(packet)))
+            .is_err()
+        {
+            tracing::warn!("uplink thread gone");
+        }
+    }
+}
+
 /// Tie points keep this many segmentation cells (4 px each at stride 4) away from conductors and spacers.
 const TIE_KEEP_OUT_CELLS: i64 = 3;
 
@@ -728,13 +729,7 @@ impl MainLoop<'_> {
         }
         let (packet, _) = TiePoints::new(frame_seq, &wire);
         add(&c.tie_points, packet.points.len() as u64);
-        if self
-            .up_tx
-            .send(ToUplink::Reliable(Box::new(Packet::Ties(packet))))
-            .is_err()
-        {
-            tracing::warn!("uplink thread gone");
-        }
+        self.send_reliable(Packet::Ties(packet));
     }
 }
 

@@ -95,13 +95,14 @@ impl Store {
         Ok(frames)
     }
 
-    /// The stored packets of one content kind of a session, decoded, with their stream's epoch, by stream and
-    /// sequence.
-    fn decoded_packets(
+    /// The stored packets of one content kind of a session, decoded and taken apart by `take` (which names the
+    /// kind of a packet of another kind), with their stream's epoch, by stream and sequence.
+    fn decoded_packets<T>(
         &self,
         session: SessionId,
         kind: &'static str,
-    ) -> Result<Vec<(u16, sagscope_protocol::packets::Packet)>, StoreError> {
+        take: impl Fn(sagscope_protocol::packets::Packet) -> Result<T, &'static str>,
+    ) -> Result<Vec<(u16, T)>, StoreError> {
         let mut stmt = self.conn.prepare_cached(
             "SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id
              WHERE s.session_id = ?1 AND p.kind = ?2 ORDER BY s.id, p.seq",
@@ -117,7 +118,11 @@ impl Store {
                     reason: e.to_string(),
                 }
             })?;
-            out.push((epoch, packet));
+            let content = take(packet).map_err(|other| StoreError::UndecodablePacket {
+                kind,
+                reason: format!("it is a {other} packet"),
+            })?;
+            out.push((epoch, content));
         }
         Ok(out)
     }
@@ -130,67 +135,59 @@ impl Store {
         session: SessionId,
     ) -> Result<Vec<ConductorSamplesRecord>, StoreError> {
         let kind = PacketContent::Conductors.kind();
-        self.decoded_packets(session, kind)?
+        let packets = self.decoded_packets(session, kind, |p| match p {
+            sagscope_protocol::packets::Packet::Conductors(c) => Ok(c),
+            other => Err(other.kind()),
+        })?;
+        Ok(packets
             .into_iter()
-            .map(|(epoch, packet)| {
-                let sagscope_protocol::packets::Packet::Conductors(c) = packet else {
-                    return Err(StoreError::UndecodablePacket {
-                        kind,
-                        reason: format!("it is a {} packet", packet.kind()),
-                    });
-                };
-                Ok(ConductorSamplesRecord {
-                    epoch,
-                    frame_id: c.frame_seq,
-                    samples: c
-                        .samples
-                        .iter()
-                        .map(|s| {
-                            let p = s.position_px();
-                            CurveSampleRecord {
-                                u_px: p.x,
-                                v_px: p.y,
-                                column: s.is_column(),
-                                weight: s.weight(),
-                            }
-                        })
-                        .collect(),
-                })
+            .map(|(epoch, c)| ConductorSamplesRecord {
+                epoch,
+                frame_id: c.frame_seq,
+                samples: c
+                    .samples
+                    .iter()
+                    .map(|s| {
+                        let p = s.position_px();
+                        CurveSampleRecord {
+                            u_px: p.x,
+                            v_px: p.y,
+                            column: s.is_column(),
+                            weight: s.weight(),
+                        }
+                    })
+                    .collect(),
             })
-            .collect()
+            .collect())
     }
 
     /// The tie points of a session's keyframes, decoded from their stored packets, by stream and sequence
     /// (joined to [`Store::keyframes`] on `(epoch, frame_id)`, as the conductor samples).
     pub fn tie_points(&self, session: SessionId) -> Result<Vec<TiePointsRecord>, StoreError> {
         let kind = PacketContent::Ties.kind();
-        self.decoded_packets(session, kind)?
+        let packets = self.decoded_packets(session, kind, |p| match p {
+            sagscope_protocol::packets::Packet::Ties(t) => Ok(t),
+            other => Err(other.kind()),
+        })?;
+        Ok(packets
             .into_iter()
-            .map(|(epoch, packet)| {
-                let sagscope_protocol::packets::Packet::Ties(t) = packet else {
-                    return Err(StoreError::UndecodablePacket {
-                        kind,
-                        reason: format!("it is a {} packet", packet.kind()),
-                    });
-                };
-                Ok(TiePointsRecord {
-                    epoch,
-                    frame_id: t.frame_seq,
-                    points: t
-                        .points
-                        .iter()
-                        .map(|p| {
-                            let px = p.position_px();
-                            TiePointRecord {
-                                track: p.track,
-                                u_px: px.x,
-                                v_px: px.y,
-                            }
-                        })
-                        .collect(),
-                })
+            .map(|(epoch, t)| TiePointsRecord {
+                epoch,
+                frame_id: t.frame_seq,
+                points: t
+                    .points
+                    .iter()
+                    .map(|p| {
+                        let px = p.position_px();
+                        TiePointRecord {
+                            track: p.track,
+                            u_px: px.x,
+                            v_px: px.y,
+                        }
+                    })
+                    .collect(),
             })
-            .collect()
+            .collect())
     }
 
     /// Every accepted packet, by stream (first seen first), reliable channel first, then sequence.
