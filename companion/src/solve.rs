@@ -15,7 +15,8 @@ use crate::ba::survey::{
     BiasKnots, CAMERA_DIM, Chord, PointPrior, PosePrior, SurveyCamera, SurveyGlobal, SurveyModel,
 };
 use crate::ba::{
-    BundleModel, BundleState, Observation, RobustLoss, SolverOptions, prior_responses, solve,
+    BundleModel, BundleState, Observation, RobustLoss, SolverOptions, SolverSummary,
+    prior_responses, solve,
 };
 use crate::geometry::Pose;
 use crate::ledger::LedgerEnu;
@@ -522,12 +523,15 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         log_round("first", &first);
         return Ok(first);
     }
-    // The bias shifts of the σ are only worked out for the round that is returned.
-    let without_bias_sigma = SolveConfig {
+    // The bias shifts of the σ are only worked out for the round that is returned. The first round only
+    // finds the boresight for the second round's association, which the spacers fix well enough alone:
+    // the tie points (most of the observations, and most of the time) wait for the second round.
+    let first_cfg = SolveConfig {
         attitude_bias_in_sigma: false,
+        tie_points: false,
         ..cfg.clone()
     };
-    let first = round(&without_bias_sigma, &frames, UnitQuaternion::identity())?;
+    let first = round(&first_cfg, &frames, UnitQuaternion::identity())?;
     log_round("first", &first);
     // Second round: associate again with the boresight-corrected poses, so tracks seen from passes flown in
     // opposite directions (where an attitude bias shifts the rays apart) are joined.
@@ -551,6 +555,28 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
         _ if cfg.attitude_bias_in_sigma => round(cfg, &frames, UnitQuaternion::identity()),
         _ => Ok(first),
     }
+}
+
+/// With tie points, the loose adjustment stops when an iteration gains less than this share of the cost
+/// (otherwise, and the strict one always, at `SolverOptions::default`'s 1e-6). It only places the points
+/// for the strict gate, and the strict adjustment starts where it stops; with the tie points its last
+/// iterations each gained 1e-4 to 1e-6 of the cost and took three quarters of the solve (paper seed 1:
+/// 20 iterations, 22 s; the sags of seeds 1–3 moved by at most 0.01 % with this).
+const LOOSE_FUNCTION_TOLERANCE: f64 = 1e-4;
+
+/// One adjustment's convergence and cost at debug level.
+fn log_adjustment(name: &str, s: &SolverSummary, n_observations: usize) {
+    tracing::debug!(
+        adjustment = name,
+        observations = n_observations,
+        iterations = s.iterations,
+        successful = s.successful_iterations,
+        termination = ?s.termination,
+        initial_cost = s.initial_cost,
+        final_cost = s.final_cost,
+        wall_time_s = s.wall_time_s,
+        "survey adjustment"
+    );
 }
 
 /// One round's outcome at debug level: the boresight correction (camera axes, mrad) and the counters.
@@ -1079,7 +1105,16 @@ fn solve_round(
         point_covariance: false,
         ..SolverOptions::default()
     };
-    let first = solve(&model, &mut state, &observations, &opts)?;
+    let loose_opts = SolverOptions {
+        function_tolerance: if ties.is_empty() {
+            opts.function_tolerance
+        } else {
+            LOOSE_FUNCTION_TOLERANCE
+        },
+        ..opts
+    };
+    let first = solve(&model, &mut state, &observations, &loose_opts)?;
+    log_adjustment("loose", &first, observations.len());
     // Drop observations beyond the strict gate, then adjust again with covariances.
     let keep: Vec<bool> = observations
         .iter()
@@ -1133,6 +1168,7 @@ fn solve_round(
         ..opts
     };
     let second = solve(&model, &mut state, &kept_obs, &final_opts)?;
+    log_adjustment("strict", &second, kept_obs.len());
     if let Some(b) = &model.bias {
         for (k, beta) in state
             .global
