@@ -34,6 +34,7 @@
 //! max_tracks = 40              # live tracks (≤ 64; 0: none sent)
 //! max_keyframes = 8            # keyframes a track is followed over
 //! window_px = 21               # matched patch, pixels of the (≤ 1920 px wide) tracking image
+//! search_px = 48               # the keyframe's common shift is searched this far (an IMU's attitude error)
 //! ground_below_m = 45.0        # the ground plane the warp is predicted with, below the camera
 //! ```
 
@@ -371,6 +372,8 @@ pub struct TiesSection {
     pub max_keyframes: usize,
     /// Side of the matched patch, tracking pixels.
     pub window_px: usize,
+    /// How far the keyframe's common image shift is searched, tracking pixels (0: not searched).
+    pub search_px: usize,
     /// The ground plane the warp is predicted with, this far below the camera, metres.
     pub ground_below_m: f64,
 }
@@ -382,6 +385,7 @@ impl Default for TiesSection {
             max_tracks: d.max_tracks,
             max_keyframes: d.max_keyframes,
             window_px: d.window_px,
+            search_px: d.search_px,
             ground_below_m: d.ground_below_m,
         }
     }
@@ -436,6 +440,7 @@ impl OnboardConfig {
             max_tracks: t.max_tracks,
             max_keyframes: t.max_keyframes,
             window_px: t.window_px,
+            search_px: t.search_px,
             ground_below_m: t.ground_below_m,
             ..crate::ties::TieConfig::default()
         }
@@ -467,6 +472,9 @@ impl OnboardConfig {
         }
         if !(5..=63).contains(&t.window_px) {
             return Err(invalid("ties.window_px", "must be 5 … 63"));
+        }
+        if t.search_px > 128 {
+            return Err(invalid("ties.search_px", "must be 0 … 128"));
         }
         if !(t.ground_below_m.is_finite() && t.ground_below_m > 0.0) {
             return Err(invalid("ties.ground_below_m", "must be > 0"));
@@ -687,6 +695,7 @@ mod tests {
             "max_tracks = 65",
             "max_keyframes = 1",
             "window_px = 3",
+            "search_px = 200",
             "ground_below_m = -1.0",
         ] {
             assert!(

@@ -667,8 +667,6 @@ impl MainLoop<'_> {
     }
 }
 
-/// At most `max` of a frame's conductor centreline samples on the wire, spread evenly over them (every
-/// k-th in scan order, so every part of the frame keeps some); out-of-range ones are skipped.
 impl MainLoop<'_> {
     /// Queues a packet on the reliable channel.
     fn send_reliable(&self, packet: Packet) {
@@ -733,6 +731,8 @@ impl MainLoop<'_> {
     }
 }
 
+/// At most `max` of a frame's conductor centreline samples on the wire, spread evenly over them (every
+/// k-th in scan order, so every part of the frame keeps some); out-of-range ones are skipped.
 pub fn wire_curve_samples(samples: &[CurveSampleFound], max: usize) -> Vec<CurveSample> {
     if max == 0 || samples.is_empty() {
         return Vec::new();

@@ -31,6 +31,10 @@ pub struct TieConfig {
     pub max_keyframes: usize,
     /// Side of the matched patch, tracking pixels (odd).
     pub window_px: usize,
+    /// How far the keyframe's common image shift is searched, tracking pixels (0: not searched). A reported
+    /// attitude error moves every feature of a keyframe alike (0.5° is 12 px at 1334 px focal length), further
+    /// than Lucas–Kanade reaches from the prediction on its own.
+    pub search_px: usize,
     /// The ground plane the warp is predicted with: this far below the camera, metres.
     pub ground_below_m: f64,
     /// Least distance between features, tracking pixels.
@@ -47,6 +51,7 @@ impl Default for TieConfig {
             max_tracks: 40,
             max_keyframes: 8,
             window_px: 21,
+            search_px: 48,
             ground_below_m: 45.0,
             min_spacing_px: 15.0,
             corner_quality: 0.005,
@@ -228,12 +233,21 @@ pub enum TieSkip {
     FrameSize,
 }
 
+/// A track's coarse search counts towards the keyframe's common shift when its best correlation is at least
+/// this.
+const MIN_SHIFT_CORRELATION: f32 = 0.7;
+
+/// The common shift is used when at least this many tracks found it.
+const MIN_SHIFT_VOTES: usize = 3;
+
 /// Counts of one [`TieTracker::step`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TieStepStats {
     pub tracked: usize,
     pub lost: usize,
     pub started: usize,
+    /// The keyframe's common shift from the prediction, tracking pixels (`None`: not found or not searched).
+    pub shift_px: Option<[f32; 2]>,
 }
 
 /// The tie-point tracker of one camera.
@@ -317,9 +331,12 @@ impl TieTracker {
         let mut stats = TieStepStats::default();
         let mut out = Vec::new();
         let tracks = std::mem::take(&mut self.tracks);
+        let shift = self.common_shift(&tracks, pose, &coarse);
+        stats.shift_px = shift.map(|d| [d.x as f32, d.y as f32]);
+        let shift = shift.unwrap_or_else(Vector2::zeros);
         for mut t in tracks {
             match self
-                .match_track(&t, pose, [&fine, &coarse])
+                .match_track(&t, pose, [&fine, &coarse], shift)
                 .filter(|(_, px)| !keep_out(self.to_full(*px)))
             {
                 Some((offset, px)) => {
@@ -349,15 +366,122 @@ impl TieTracker {
         Ok((out, stats))
     }
 
-    /// Matches a track in the current keyframe: (new offset, tracking pixel) or `None` when lost.
+    /// Where the track's feature is predicted in the current keyframe (tracking pixels) from its first
+    /// keyframe's pixel `y`, and the warp's Jacobian there (first-keyframe to current tracking pixels).
+    fn predict_with_jacobian(
+        &self,
+        t: &Track,
+        pose: &TiePose,
+        y: Vector2<f64>,
+    ) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+        let centre = self.predict(t, pose, y)?;
+        let dx =
+            self.predict(t, pose, y + Vector2::x())? - self.predict(t, pose, y - Vector2::x())?;
+        let dy =
+            self.predict(t, pose, y + Vector2::y())? - self.predict(t, pose, y - Vector2::y())?;
+        Some((centre, Matrix2::from_columns(&[dx * 0.5, dy * 0.5])))
+    }
+
+    /// The keyframe's common image shift from the tracks' predictions (current tracking pixels), or `None`
+    /// when fewer than [`MIN_SHIFT_VOTES`] tracks find a clear match: every track's coarse template is
+    /// searched over ±`search_px` around its prediction (zero-mean normalised correlation on every other
+    /// pixel of the patch, whole coarse pixels), and the shifts are combined by their median per axis.
+    fn common_shift(
+        &self,
+        tracks: &[Track],
+        pose: &TiePose,
+        coarse: &Gray,
+    ) -> Option<Vector2<f64>> {
+        let reach = (self.cfg.search_px / 2) as i64;
+        if reach == 0 {
+            return None;
+        }
+        let r = (self.cfg.window_px / 2) as i64;
+        let side = 2 * (r + reach) + 1;
+        let mut votes: Vec<Vector2<f64>> = Vec::new();
+        let mut buf = vec![0f32; (side * side) as usize];
+        for t in tracks {
+            let Some((centre, jac)) = self.predict_with_jacobian(t, pose, t.p0 + t.offset) else {
+                continue;
+            };
+            let c = (centre - Vector2::repeat(0.5)) / 2.0;
+            let mut inside = true;
+            for (i, b) in buf.iter_mut().enumerate() {
+                let (dx, dy) = ((i as i64 % side) - r - reach, (i as i64 / side) - r - reach);
+                let q = c + jac * Vector2::new(dx as f64, dy as f64);
+                match coarse.sample(q.x, q.y) {
+                    Some(v) => *b = v,
+                    None => {
+                        inside = false;
+                        break;
+                    }
+                }
+            }
+            if !inside {
+                continue;
+            }
+            let tmpl = &t.levels[1].values;
+            let w = 2 * r + 1;
+            let picks: Vec<(usize, f32)> = (0..w)
+                .step_by(2)
+                .flat_map(|y| (0..w).step_by(2).map(move |x| (y, x)))
+                .map(|(y, x)| ((y * side + x) as usize, tmpl[(y * w + x) as usize]))
+                .collect();
+            let n = picks.len() as f32;
+            let st: f32 = picks.iter().map(|p| p.1).sum();
+            let tt = picks.iter().map(|p| p.1 * p.1).sum::<f32>() - st * st / n;
+            if tt <= 0.0 {
+                continue;
+            }
+            let mut best = (f32::NEG_INFINITY, 0i64, 0i64);
+            for sy in 0..=2 * reach {
+                for sx in 0..=2 * reach {
+                    let o = (sy * side + sx) as usize;
+                    let (mut sv, mut svv, mut svt) = (0f32, 0f32, 0f32);
+                    for &(k, t0) in &picks {
+                        let v = buf[o + k];
+                        sv += v;
+                        svv += v * v;
+                        svt += v * t0;
+                    }
+                    let vv = svv - sv * sv / n;
+                    if vv > 0.0 {
+                        let ncc = (svt - sv * st / n) / (vv * tt).sqrt();
+                        if ncc > best.0 {
+                            best = (ncc, sx - reach, sy - reach);
+                        }
+                    }
+                }
+            }
+            if best.0 >= MIN_SHIFT_CORRELATION {
+                // Coarse pixels of the first keyframe's patch, to current tracking pixels.
+                votes.push(jac * Vector2::new(best.1 as f64, best.2 as f64) * 2.0);
+            }
+        }
+        if votes.len() < MIN_SHIFT_VOTES {
+            return None;
+        }
+        let axis = |a: usize| {
+            let mut v: Vec<f64> = votes.iter().map(|d| d[a]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        Some(Vector2::new(axis(0), axis(1)))
+    }
+
+    /// Matches a track in the current keyframe, starting from its prediction moved by the keyframe's common
+    /// `shift` (current tracking pixels): (new offset, tracking pixel) or `None` when lost.
     fn match_track(
         &self,
         t: &Track,
         pose: &TiePose,
         images: [&Gray; 2],
+        shift: Vector2<f64>,
     ) -> Option<(Vector2<f64>, Vector2<f64>)> {
         let r = (self.cfg.window_px / 2) as i64;
-        let mut offset = t.offset;
+        let (_, jac0) = self.predict_with_jacobian(t, pose, t.p0 + t.offset)?;
+        let start = t.offset + jac0.try_inverse()? * shift;
+        let mut offset = start;
         let mut residual = f32::INFINITY;
         for level in [1usize, 0] {
             let k = (1u32 << level) as f64;
@@ -365,14 +489,7 @@ impl TieTracker {
             let img = images[level];
             for _ in 0..20 {
                 let y = t.p0 + offset;
-                let centre = self.predict(t, pose, y)?;
-                let jac = {
-                    let dx = self.predict(t, pose, y + Vector2::x())?
-                        - self.predict(t, pose, y - Vector2::x())?;
-                    let dy = self.predict(t, pose, y + Vector2::y())?
-                        - self.predict(t, pose, y - Vector2::y())?;
-                    Matrix2::from_columns(&[dx * 0.5, dy * 0.5])
-                };
+                let (centre, jac) = self.predict_with_jacobian(t, pose, y)?;
                 // The level's pixel of a tracking pixel p: (p − (k − 1)/2) / k.
                 let c = (centre - Vector2::repeat(0.5 * (k - 1.0))) / k;
                 let mut vals = Vec::with_capacity(tmpl.values.len());
@@ -393,7 +510,7 @@ impl TieTracker {
                 // The step in level pixels, back to tracking pixels of the first keyframe.
                 let step = tmpl.inv_h * b * k;
                 offset -= step;
-                if !offset.iter().all(|v| v.is_finite()) || offset.norm() > 40.0 {
+                if !offset.iter().all(|v| v.is_finite()) || (offset - start).norm() > 40.0 {
                     return None;
                 }
                 if step.norm() < 0.01 * k {
@@ -513,13 +630,17 @@ impl TieTracker {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// Synthetic ground for tests and benchmarks of the tracker: a flat textured plane z = 0 and a camera
+/// flying over it. Not an accuracy source for the survey (that is the sim renderer).
+pub mod synth {
+    use super::TiePose;
+    use crate::frame::RgbFrame;
+    use nalgebra::{UnitQuaternion, Vector2, Vector3};
+    use sagscope_protocol::camera::CameraModel;
 
     /// A textured frame of a flat ground plane z = 0 seen by `camera` from `pose`: the colour of a ground
     /// point is a smooth function of its position, so a ground point keeps its colour from frame to frame.
-    fn ground_frame(camera: &CameraModel, pose: &TiePose) -> RgbFrame {
+    pub fn ground_frame(camera: &CameraModel, pose: &TiePose) -> RgbFrame {
         let (w, h) = (camera.width_px, camera.height_px);
         let mut data = vec![0u8; (w * h * 3) as usize];
         for v in 0..h {
@@ -543,19 +664,8 @@ mod tests {
         RgbFrame::new(w, h, data).unwrap()
     }
 
-    fn small_camera() -> CameraModel {
-        CameraModel {
-            width_px: 640,
-            height_px: 360,
-            f_px: 444.7,
-            x0_px: 319.5,
-            y0_px: 179.5,
-            ..CameraModel::phantom4rtk().without_distortion()
-        }
-    }
-
     /// 35° down along +y, `along` metres down the line, 45 m up.
-    fn pose_at(along: f64) -> TiePose {
+    pub fn pose_at(along: f64) -> TiePose {
         let pitch = 35f64.to_radians();
         let z = Vector3::new(0.0, pitch.cos(), -pitch.sin());
         let x = Vector3::new(1.0, 0.0, 0.0);
@@ -570,7 +680,7 @@ mod tests {
     }
 
     /// The true image of the ground point a track started on.
-    fn truth(
+    pub fn truth(
         camera: &CameraModel,
         start: &TiePose,
         now: &TiePose,
@@ -584,6 +694,23 @@ mod tests {
                     .inverse_transform_vector(&(p - now.centre_m)),
             )
             .unwrap()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::synth::{ground_frame, pose_at, truth};
+    use super::*;
+
+    fn small_camera() -> CameraModel {
+        CameraModel {
+            width_px: 640,
+            height_px: 360,
+            f_px: 444.7,
+            x0_px: 319.5,
+            y0_px: 179.5,
+            ..CameraModel::phantom4rtk().without_distortion()
+        }
     }
 
     #[test]
@@ -633,6 +760,64 @@ mod tests {
             errors.len()
         );
         assert!(errors.len() > 40, "{}", errors.len());
+        assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
+    }
+
+    #[test]
+    fn tracks_hold_under_a_poor_imu() {
+        // Harsh's IMU: each keyframe's reported attitude off by up to 0.8° about every axis, independently
+        // from keyframe to keyframe (the prediction misses by up to ~20 px at this camera's 444.7 px focal
+        // length), and the plane 5 m off.
+        let camera = small_camera();
+        let cfg = TieConfig {
+            max_tracks: 30,
+            min_spacing_px: 10.0,
+            window_px: 15,
+            ground_below_m: 40.0,
+            ..TieConfig::default()
+        };
+        let mut tracker = TieTracker::new(cfg, camera);
+        let errors_deg = [
+            [0.5, -0.3, 0.2],
+            [-0.6, 0.4, -0.5],
+            [0.7, 0.6, 0.3],
+            [-0.2, -0.8, -0.4],
+            [0.8, 0.1, 0.6],
+            [-0.7, 0.5, -0.2],
+        ];
+        let truth_poses: Vec<TiePose> = (0..errors_deg.len())
+            .map(|k| pose_at(5.0 * k as f64))
+            .collect();
+        let mut first_px = std::collections::HashMap::new();
+        let mut errors = Vec::new();
+        for (k, (p, e)) in truth_poses.iter().zip(errors_deg).enumerate() {
+            let frame = ground_frame(&camera, p);
+            let err = Vector3::from(e).map(f64::to_radians);
+            let reported = TiePose {
+                world_from_camera: p.world_from_camera * UnitQuaternion::from_scaled_axis(err),
+                ..*p
+            };
+            let (obs, _) = tracker.step(&frame, &reported, &|_| false).unwrap();
+            for o in obs {
+                match first_px.get(&o.track) {
+                    None => {
+                        first_px.insert(o.track, (k, o.pixel));
+                    }
+                    Some(&(k0, px0)) => {
+                        let want = truth(&camera, &truth_poses[k0], p, px0);
+                        errors.push((o.pixel - want).norm());
+                    }
+                }
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        let median = errors[errors.len() / 2];
+        let p90 = errors[errors.len() * 9 / 10];
+        println!(
+            "{} matches: median {median:.3} px, p90 {p90:.3} px",
+            errors.len()
+        );
+        assert!(errors.len() > 60, "{}", errors.len());
         assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
     }
 
