@@ -14,6 +14,11 @@
 //! SAGSCOPE_BENCH_RUNS=5 SAGSCOPE_BENCH_MODELS=models/a.onnx,models/b.onnx cargo bench ...
 //! ```
 //!
+//! A second table times the tie-point tracker (`ties::TieTracker::step`, the stage that runs after
+//! the packet on every posed keyframe, one thread) over a flight along a textured ground plane
+//! (`ties::synth`): 3840×2160 frames 5 m apart (the paper flight's 5 m/s at 1 frame/s), the
+//! default `[ties]` settings, and the matches' error against the true image of each feature.
+//!
 //! The frame is `segment::synth::benchmark_frame` (3 quad bundles crossing the frame) with 8
 //! dark spacer bars painted across each bundle, so tile skipping, extraction and the packet
 //! carry realistic work.
@@ -28,6 +33,9 @@ use sagscope_firmware::segment::evidence::{EvidenceGates, has_conductor_evidence
 use sagscope_firmware::segment::synth::benchmark_frame;
 use sagscope_firmware::segment::tiling::TileGrid;
 use sagscope_firmware::spacers::{ExtractConfig, SpacerExtractor};
+use sagscope_firmware::ties::synth::{ground_frame, pose_at, truth};
+use sagscope_firmware::ties::{Gray, TRACKING_WIDTH_PX, TieConfig, TiePose, TieTracker};
+use sagscope_protocol::camera::CameraModel;
 use sagscope_protocol::carrier::{Carrier, CarrierConfig, SigningKey};
 use sagscope_protocol::envelope;
 use sagscope_protocol::fragment::{MessageKey, split};
@@ -234,6 +242,103 @@ fn bench_one(path: &Path, threads: usize, runs: usize, frame: &RgbFrame) -> Opti
     })
 }
 
+/// The tie-point tracker over `keyframes` ground frames 5 m apart, repeated `runs` times after a
+/// warm-up pass: per-step milliseconds (median and worst of the steps after the first, which
+/// only starts tracks), the grey conversion's share, counts and the matches' error.
+fn bench_ties(runs: usize, keyframes: usize) {
+    let camera = CameraModel::phantom4rtk();
+    // As the onboard sees it: the plane 5 m off (the camera is 45 m up) and the reported attitude
+    // off by 0.05° about an axis that turns from keyframe to keyframe, so each match takes real
+    // Lucas–Kanade iterations.
+    let cfg = TieConfig {
+        ground_below_m: 40.0,
+        ..TieConfig::default()
+    };
+    let poses: Vec<_> = (0..keyframes).map(|k| pose_at(5.0 * k as f64)).collect();
+    let frames: Vec<RgbFrame> = poses.iter().map(|p| ground_frame(&camera, p)).collect();
+    let reported: Vec<_> = poses
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let a = k as f64;
+            let axis = Vector3::new(a.cos(), a.sin(), 0.0) * 0.05f64.to_radians();
+            TiePose {
+                world_from_camera: p.world_from_camera * UnitQuaternion::from_scaled_axis(axis),
+                ..*p
+            }
+        })
+        .collect();
+    let scale = camera.width_px.div_ceil(TRACKING_WIDTH_PX) as usize;
+    let (mut step_ms, mut first_ms, mut gray_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut errors, mut observations, mut started) = (Vec::new(), 0usize, 0usize);
+    for run in 0..=runs {
+        let mut tracker = TieTracker::new(cfg, camera);
+        let mut first_px = std::collections::HashMap::new();
+        for (k, (frame, pose)) in frames.iter().zip(&poses).enumerate() {
+            let t = Instant::now();
+            let Ok((obs, stats)) = tracker.step(frame, &reported[k], &|_| false) else {
+                eprintln!("tie tracker refused the frame");
+                return;
+            };
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let t = Instant::now();
+            let g = Gray::from_rgb(frame, scale);
+            std::hint::black_box(g.half());
+            let g_ms = t.elapsed().as_secs_f64() * 1e3;
+            if run == 0 {
+                continue;
+            }
+            gray_ms.push(g_ms);
+            if k == 0 {
+                first_ms.push(ms);
+            } else {
+                step_ms.push(ms);
+            }
+            if run == 1 {
+                observations += obs.len();
+                started += stats.started;
+                for o in obs {
+                    match first_px.get(&o.track) {
+                        None => {
+                            first_px.insert(o.track, (k, o.pixel));
+                        }
+                        Some(&(k0, px0)) => {
+                            errors.push((o.pixel - truth(&camera, &poses[k0], pose, px0)).norm());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let worst = step_ms.iter().copied().fold(f64::NAN, f64::max);
+    let err_p90 = {
+        let mut e = errors.clone();
+        e.sort_by(f64::total_cmp);
+        e.get(e.len() * 9 / 10).copied().unwrap_or(f64::NAN)
+    };
+    println!();
+    println!(
+        "tie-point tracker, {keyframes} ground keyframes 3840x2160 5 m apart (plane 5 m off, attitude 0.05° off), tracking at 1/{scale} ({} max tracks, {} px window), {runs} run(s), 1 thread",
+        cfg.max_tracks, cfg.window_px
+    );
+    println!();
+    println!(
+        "| first keyframe ms (corners only) | step ms (median / worst) | of which grey + half ms | observations / keyframe | tracks started | match error px (median / p90) |"
+    );
+    println!("| ---: | ---: | ---: | ---: | ---: | ---: |");
+    println!(
+        "| {:.1} | {:.1} / {:.1} | {:.1} | {:.1} | {} | {:.3} / {:.3} |",
+        median(first_ms),
+        median(step_ms),
+        worst,
+        median(gray_ms),
+        observations as f64 / keyframes as f64,
+        started,
+        median(errors),
+        err_p90,
+    );
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` passes nothing special: run once
     // quickly there.
@@ -306,4 +411,5 @@ fn main() {
             );
         }
     }
+    bench_ties(runs, if quick { 3 } else { 8 });
 }

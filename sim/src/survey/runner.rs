@@ -127,11 +127,6 @@ fn free_udp_port() -> Result<u16> {
 /// spacing, the jitter dropped every third frame of the paper flight: 1045 keyframes of 1584 frames).
 pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
 
-/// The IMU's per-frame attitude noise up to which the survey's ground uses the tie points, degrees: harsh seed 1
-/// (0.5°), half resolution, session 24: 2.10 % worst span without them, 4.03 % with them (4.31 % with the
-/// knots as well), tie residual RMS 1.67 px against 0.69 px on paper; not understood yet.
-pub const TIE_POINT_MAX_ATTITUDE_SIGMA_DEG: f64 = 0.1;
-
 /// Spacing of the attitude-bias knots the ground estimates when the onboard sends tie points (docs/accuracy.md,
 /// session 24: paper seeds 1–5 replayed with tie points at 1 px, knots 60 s: four of five within ±0.5 %).
 pub const TIE_POINT_BIAS_KNOT_S: f64 = 60.0;
@@ -139,9 +134,8 @@ pub const TIE_POINT_BIAS_KNOT_S: f64 = 60.0;
 /// The ground settings the survey gives the ground: the survey preset (why each one:
 /// `sagscope_companion::config::SURVEY_GROUND_TOML`) and, when the scenario's IMU has a slowly varying attitude
 /// bias, its size and correlation time from the data sheet, carried into every sag's σ
-/// (`attitude_bias_in_sigma`) and, when the onboard sends tie points and the IMU's frame-to-frame noise is at
-/// most [`TIE_POINT_MAX_ATTITUDE_SIGMA_DEG`], estimated with them (knots [`TIE_POINT_BIAS_KNOT_S`] apart;
-/// otherwise the tie points are left out and the bias is not estimated); on a windy day (the scenario swings its conductors) the
+/// (`attitude_bias_in_sigma`) and, when the onboard sends tie points, estimated with them (knots
+/// [`TIE_POINT_BIAS_KNOT_S`] apart; without them the bias is not estimated); on a windy day (the scenario swings its conductors) the
 /// swing model an operator would switch on, at its fixed prior
 /// (`sagscope_companion::config::WINDY_SIGMA_SWING_DEG`, not the scenario's swing).
 pub fn ground_config_toml(s: &Scenario) -> String {
@@ -153,19 +147,12 @@ pub fn ground_config_toml(s: &Scenario) -> String {
             e.attitude_bias_deg, e.attitude_bias_tau_s
         ));
     }
-    // The onboard's tie points hold the bias under a quiet IMU: the ground estimates it (knots a minute apart).
-    // Under a noisy one (harsh: 0.5° a frame) they made the one flight tried worse; the ground stores them and
-    // leaves them out.
-    if s.onboard.tie_points > 0 {
-        if e.attitude_sigma_deg <= TIE_POINT_MAX_ATTITUDE_SIGMA_DEG {
-            if e.attitude_bias_deg > 0.0 && e.attitude_bias_tau_s > 0.0 {
-                toml.push_str(&format!(
-                    "attitude_bias_knot_s = {TIE_POINT_BIAS_KNOT_S:?}\n"
-                ));
-            }
-        } else {
-            toml.push_str("tie_points = false\n");
-        }
+    // The onboard's tie points hold the keyframes' attitudes and the bias: the ground estimates it (knots a
+    // minute apart).
+    if s.onboard.tie_points > 0 && e.attitude_bias_deg > 0.0 && e.attitude_bias_tau_s > 0.0 {
+        toml.push_str(&format!(
+            "attitude_bias_knot_s = {TIE_POINT_BIAS_KNOT_S:?}\n"
+        ));
     }
     if s.wind.mean_swing_deg != 0.0 || s.wind.swing_amplitude_deg != 0.0 {
         toml.push_str(&format!(
@@ -503,8 +490,8 @@ mod tests {
     use sagscope_firmware::keyframe::{Decision, KeyframeSelector};
 
     /// The ground gets the survey preset plus the scenario IMU's bias (size and correlation time) for the
-    /// sags' σ — estimated (knots) with the onboard's tie points under a quiet IMU (paper), carried without them
-    /// under harsh's — and, being windy, the swing model; without a bias or a wind none of it.
+    /// sags' σ — estimated (knots) with the onboard's tie points, carried without them — and, being windy,
+    /// the swing model; without a bias or a wind none of it.
     #[test]
     fn the_ground_gets_the_imu_bias_for_the_sigma() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/harsh.toml");
@@ -521,10 +508,10 @@ mod tests {
         assert_eq!(g.sigma_attitude_bias_deg, s.sensors.attitude_bias_deg);
         assert_eq!(g.attitude_bias_tau_s, s.sensors.attitude_bias_tau_s);
         assert_eq!(
-            g.attitude_bias_knot_s, 0.0,
-            "harsh's 0.5° IMU: the tie points are left out, the bias is carried"
+            g.attitude_bias_knot_s, TIE_POINT_BIAS_KNOT_S,
+            "harsh's 0.5° IMU as well: the tie points estimate the bias"
         );
-        assert!(!g.tie_points);
+        assert!(g.tie_points);
         let paper = Scenario::load(&path.with_file_name("paper.toml")).unwrap();
         let gp = GroundSettings::from_toml(&ground_config_toml(&paper))
             .unwrap()
