@@ -713,6 +713,48 @@ mod tests {
         }
     }
 
+    /// Each track's first observation, and the errors of its later ones against the true image of that
+    /// ground point.
+    #[derive(Default)]
+    struct Scores {
+        first: std::collections::HashMap<u16, (usize, Vector2<f64>)>,
+        errors: Vec<f64>,
+    }
+
+    impl Scores {
+        fn score(
+            &mut self,
+            camera: &CameraModel,
+            poses: &[TiePose],
+            k: usize,
+            obs: &[TieObservation],
+        ) {
+            for o in obs {
+                match self.first.get(&o.track) {
+                    None => {
+                        self.first.insert(o.track, (k, o.pixel));
+                    }
+                    Some(&(k0, px0)) => {
+                        let want = truth(camera, &poses[k0], &poses[k], px0);
+                        self.errors.push((o.pixel - want).norm());
+                    }
+                }
+            }
+        }
+
+        /// Matches, median and 90th percentile of their errors (printed).
+        fn summary(&mut self) -> (usize, f64, f64) {
+            let e = &mut self.errors;
+            e.sort_by(f64::total_cmp);
+            let (median, p90) = (e[e.len() / 2], e[e.len() * 9 / 10]);
+            println!(
+                "{} matches: median {median:.3} px, p90 {p90:.3} px",
+                e.len()
+            );
+            (e.len(), median, p90)
+        }
+    }
+
     #[test]
     fn tracks_follow_the_ground_through_a_wrong_plane_and_a_wrong_attitude() {
         let camera = small_camera();
@@ -726,8 +768,7 @@ mod tests {
         };
         let mut tracker = TieTracker::new(cfg, camera);
         let truth_poses: Vec<TiePose> = (0..5).map(|k| pose_at(5.0 * k as f64)).collect();
-        let mut first_px = std::collections::HashMap::new();
-        let mut errors = Vec::new();
+        let mut scores = Scores::default();
         for (k, p) in truth_poses.iter().enumerate() {
             let frame = ground_frame(&camera, p);
             // The reported attitude is 0.05° off about the camera's x axis.
@@ -740,26 +781,10 @@ mod tests {
             if k == 0 {
                 assert!(stats.started >= 20, "{stats:?}");
             }
-            for o in obs {
-                match first_px.get(&o.track) {
-                    None => {
-                        first_px.insert(o.track, (k, o.pixel));
-                    }
-                    Some(&(k0, px0)) => {
-                        let want = truth(&camera, &truth_poses[k0], p, px0);
-                        errors.push((o.pixel - want).norm());
-                    }
-                }
-            }
+            scores.score(&camera, &truth_poses, k, &obs);
         }
-        errors.sort_by(f64::total_cmp);
-        let median = errors[errors.len() / 2];
-        let p90 = errors[errors.len() * 9 / 10];
-        println!(
-            "{} matches: median {median:.3} px, p90 {p90:.3} px",
-            errors.len()
-        );
-        assert!(errors.len() > 40, "{}", errors.len());
+        let (n, median, p90) = scores.summary();
+        assert!(n > 40, "{n}");
         assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
     }
 
@@ -788,8 +813,7 @@ mod tests {
         let truth_poses: Vec<TiePose> = (0..errors_deg.len())
             .map(|k| pose_at(5.0 * k as f64))
             .collect();
-        let mut first_px = std::collections::HashMap::new();
-        let mut errors = Vec::new();
+        let mut scores = Scores::default();
         for (k, (p, e)) in truth_poses.iter().zip(errors_deg).enumerate() {
             let frame = ground_frame(&camera, p);
             let err = Vector3::from(e).map(f64::to_radians);
@@ -798,26 +822,10 @@ mod tests {
                 ..*p
             };
             let (obs, _) = tracker.step(&frame, &reported, &|_| false).unwrap();
-            for o in obs {
-                match first_px.get(&o.track) {
-                    None => {
-                        first_px.insert(o.track, (k, o.pixel));
-                    }
-                    Some(&(k0, px0)) => {
-                        let want = truth(&camera, &truth_poses[k0], p, px0);
-                        errors.push((o.pixel - want).norm());
-                    }
-                }
-            }
+            scores.score(&camera, &truth_poses, k, &obs);
         }
-        errors.sort_by(f64::total_cmp);
-        let median = errors[errors.len() / 2];
-        let p90 = errors[errors.len() * 9 / 10];
-        println!(
-            "{} matches: median {median:.3} px, p90 {p90:.3} px",
-            errors.len()
-        );
-        assert!(errors.len() > 60, "{}", errors.len());
+        let (n, median, p90) = scores.summary();
+        assert!(n > 60, "{n}");
         assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
     }
 

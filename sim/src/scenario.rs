@@ -89,6 +89,8 @@ pub struct OnboardSpec {
     pub conductor_samples: usize,
     /// Live tie-point tracks (the onboard's `[ties] max_tracks`; 0: none sent).
     pub tie_points: usize,
+    /// Keyframes a tie-point track is followed over (the onboard's `[ties] max_keyframes`).
+    pub tie_keyframes: usize,
 }
 
 impl Default for OnboardSpec {
@@ -96,6 +98,7 @@ impl Default for OnboardSpec {
         Self {
             conductor_samples: 0,
             tie_points: 40,
+            tie_keyframes: sagscope_firmware::ties::TieConfig::default().max_keyframes,
         }
     }
 }

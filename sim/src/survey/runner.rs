@@ -190,7 +190,7 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
          p1 = {:?}\np2 = {:?}\na = {:?}\nb = {:?}\n\n[pose]\nmax_wait_ms = 5000\nattitude_sigma_deg = {:?}\n\
          origin = {{ lat_deg = {:?}, lon_deg = {:?}, h_m = {:?} }}\n\n[keyframe]\nbaseline_m = {:?}\n\n\
          [uplink]\ndrain_timeout_ms = 120000\n\n[conductors]\nmax_samples = {}\n\n\
-         [ties]\nmax_tracks = {}\nground_below_m = {:?}\n",
+         [ties]\nmax_tracks = {}\nmax_keyframes = {}\nground_below_m = {:?}\n",
         c.width_px,
         c.height_px,
         c.f_px,
@@ -209,6 +209,7 @@ pub fn onboard_config_toml(s: &Scenario) -> Result<String> {
         baseline_m,
         s.onboard.conductor_samples,
         s.onboard.tie_points,
+        s.onboard.tie_keyframes,
         ground_below_camera_m(s),
     ))
 }
