@@ -755,18 +755,23 @@ mod tests {
         }
     }
 
-    #[test]
-    fn tracks_follow_the_ground_through_a_wrong_plane_and_a_wrong_attitude() {
-        let camera = small_camera();
+    /// 30 tracks on the small camera, with the plane 5 m off (the camera is 45 m up): the warp is predicted
+    /// for the wrong plane.
+    fn small_tracker(camera: CameraModel) -> TieTracker {
         let cfg = TieConfig {
             max_tracks: 30,
             min_spacing_px: 10.0,
             window_px: 15,
-            // 5 m off: the warp is predicted for the wrong plane.
             ground_below_m: 40.0,
             ..TieConfig::default()
         };
-        let mut tracker = TieTracker::new(cfg, camera);
+        TieTracker::new(cfg, camera)
+    }
+
+    #[test]
+    fn tracks_follow_the_ground_through_a_wrong_plane_and_a_wrong_attitude() {
+        let camera = small_camera();
+        let mut tracker = small_tracker(camera);
         let truth_poses: Vec<TiePose> = (0..5).map(|k| pose_at(5.0 * k as f64)).collect();
         let mut scores = Scores::default();
         for (k, p) in truth_poses.iter().enumerate() {
@@ -794,14 +799,7 @@ mod tests {
         // from keyframe to keyframe (the prediction misses by up to ~20 px at this camera's 444.7 px focal
         // length), and the plane 5 m off.
         let camera = small_camera();
-        let cfg = TieConfig {
-            max_tracks: 30,
-            min_spacing_px: 10.0,
-            window_px: 15,
-            ground_below_m: 40.0,
-            ..TieConfig::default()
-        };
-        let mut tracker = TieTracker::new(cfg, camera);
+        let mut tracker = small_tracker(camera);
         let errors_deg = [
             [0.5, -0.3, 0.2],
             [-0.6, 0.4, -0.5],
