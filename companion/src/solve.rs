@@ -552,7 +552,11 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
     }
     match second {
         Ok(second) if second.stats.n_associated >= first.stats.n_associated => Ok(second),
-        _ if cfg.attitude_bias_in_sigma => round(cfg, &frames, UnitQuaternion::identity()),
+        // The first round left out what the returned one must have (the bias shifts, the tie points): the
+        // uncorrected poses again, with everything.
+        _ if cfg.attitude_bias_in_sigma || (cfg.tie_points && !input.tie_tracks.is_empty()) => {
+            round(cfg, &frames, UnitQuaternion::identity())
+        }
         _ => Ok(first),
     }
 }
