@@ -241,13 +241,11 @@ const MIN_SHIFT_CORRELATION: f32 = 0.7;
 const MIN_SHIFT_VOTES: usize = 3;
 
 /// Counts of one [`TieTracker::step`].
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TieStepStats {
     pub tracked: usize,
     pub lost: usize,
     pub started: usize,
-    /// The keyframe's common shift from the prediction, tracking pixels (`None`: not found or not searched).
-    pub shift_px: Option<[f32; 2]>,
 }
 
 /// The tie-point tracker of one camera.
@@ -331,9 +329,9 @@ impl TieTracker {
         let mut stats = TieStepStats::default();
         let mut out = Vec::new();
         let tracks = std::mem::take(&mut self.tracks);
-        let shift = self.common_shift(&tracks, pose, &coarse);
-        stats.shift_px = shift.map(|d| [d.x as f32, d.y as f32]);
-        let shift = shift.unwrap_or_else(Vector2::zeros);
+        let shift = self
+            .common_shift(&tracks, pose, &coarse)
+            .unwrap_or_else(Vector2::zeros);
         for mut t in tracks {
             match self
                 .match_track(&t, pose, [&fine, &coarse], shift)
@@ -398,6 +396,13 @@ impl TieTracker {
         }
         let r = (self.cfg.window_px / 2) as i64;
         let side = 2 * (r + reach) + 1;
+        // Every other pixel of the patch: (its index in the search buffer at shift 0, in the template).
+        let w = 2 * r + 1;
+        let cells: Vec<(usize, usize)> = (0..w)
+            .step_by(2)
+            .flat_map(|y| (0..w).step_by(2).map(move |x| (y, x)))
+            .map(|(y, x)| ((y * side + x) as usize, (y * w + x) as usize))
+            .collect();
         let mut votes: Vec<Vector2<f64>> = Vec::new();
         let mut buf = vec![0f32; (side * side) as usize];
         for t in tracks {
@@ -421,12 +426,7 @@ impl TieTracker {
                 continue;
             }
             let tmpl = &t.levels[1].values;
-            let w = 2 * r + 1;
-            let picks: Vec<(usize, f32)> = (0..w)
-                .step_by(2)
-                .flat_map(|y| (0..w).step_by(2).map(move |x| (y, x)))
-                .map(|(y, x)| ((y * side + x) as usize, tmpl[(y * w + x) as usize]))
-                .collect();
+            let picks: Vec<(usize, f32)> = cells.iter().map(|&(b, k)| (b, tmpl[k])).collect();
             let n = picks.len() as f32;
             let st: f32 = picks.iter().map(|p| p.1).sum();
             let tt = picks.iter().map(|p| p.1 * p.1).sum::<f32>() - st * st / n;
