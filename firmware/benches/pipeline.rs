@@ -33,7 +33,7 @@ use sagscope_firmware::segment::evidence::{EvidenceGates, has_conductor_evidence
 use sagscope_firmware::segment::synth::benchmark_frame;
 use sagscope_firmware::segment::tiling::TileGrid;
 use sagscope_firmware::spacers::{ExtractConfig, SpacerExtractor};
-use sagscope_firmware::ties::synth::{ground_frame, pose_at, truth};
+use sagscope_firmware::ties::synth::{MatchScores, ground_frame, pose_at};
 use sagscope_firmware::ties::{Gray, TRACKING_WIDTH_PX, TieConfig, TiePose, TieTracker};
 use sagscope_protocol::camera::CameraModel;
 use sagscope_protocol::carrier::{Carrier, CarrierConfig, SigningKey};
@@ -270,11 +270,10 @@ fn bench_ties(runs: usize, keyframes: usize) {
         .collect();
     let scale = camera.width_px.div_ceil(TRACKING_WIDTH_PX) as usize;
     let (mut step_ms, mut first_ms, mut gray_ms) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut errors, mut observations, mut started) = (Vec::new(), 0usize, 0usize);
+    let (mut scores, mut observations, mut started) = (MatchScores::default(), 0usize, 0usize);
     for run in 0..=runs {
         let mut tracker = TieTracker::new(cfg, camera);
-        let mut first_px = std::collections::HashMap::new();
-        for (k, (frame, pose)) in frames.iter().zip(&poses).enumerate() {
+        for (k, frame) in frames.iter().enumerate() {
             let t = Instant::now();
             let Ok((obs, stats)) = tracker.step(frame, &reported[k], &|_| false) else {
                 eprintln!("tie tracker refused the frame");
@@ -297,25 +296,12 @@ fn bench_ties(runs: usize, keyframes: usize) {
             if run == 1 {
                 observations += obs.len();
                 started += stats.started;
-                for o in obs {
-                    match first_px.get(&o.track) {
-                        None => {
-                            first_px.insert(o.track, (k, o.pixel));
-                        }
-                        Some(&(k0, px0)) => {
-                            errors.push((o.pixel - truth(&camera, &poses[k0], pose, px0)).norm());
-                        }
-                    }
-                }
+                scores.score(&camera, &poses, k, &obs);
             }
         }
     }
     let worst = step_ms.iter().copied().fold(f64::NAN, f64::max);
-    let err_p90 = {
-        let mut e = errors.clone();
-        e.sort_by(f64::total_cmp);
-        e.get(e.len() * 9 / 10).copied().unwrap_or(f64::NAN)
-    };
+    let (_, err_median, err_p90) = scores.summary();
     println!();
     println!(
         "tie-point tracker, {keyframes} ground keyframes 3840x2160 5 m apart (plane 5 m off, attitude 0.05° off), tracking at 1/{scale} ({} max tracks, {} px window), {runs} run(s), 1 thread",
@@ -323,7 +309,7 @@ fn bench_ties(runs: usize, keyframes: usize) {
     );
     println!();
     println!(
-        "| first keyframe ms (corners only) | step ms (median / worst) | of which grey + half ms | observations / keyframe | tracks started | match error px (median / p90) |"
+        "| first keyframe ms (corners only) | step ms (median / worst) | grey + half ms (timed apart; part of a step) | observations / keyframe | tracks started | match error px (median / p90) |"
     );
     println!("| ---: | ---: | ---: | ---: | ---: | ---: |");
     println!(
@@ -334,7 +320,7 @@ fn bench_ties(runs: usize, keyframes: usize) {
         median(gray_ms),
         observations as f64 / keyframes as f64,
         started,
-        median(errors),
+        err_median,
         err_p90,
     );
 }

@@ -633,7 +633,7 @@ impl TieTracker {
 /// Synthetic ground for tests and benchmarks of the tracker: a flat textured plane z = 0 and a camera
 /// flying over it. Not an accuracy source for the survey (that is the sim renderer).
 pub mod synth {
-    use super::TiePose;
+    use super::{TieObservation, TiePose};
     use crate::frame::RgbFrame;
     use nalgebra::{UnitQuaternion, Vector2, Vector3};
     use sagscope_protocol::camera::CameraModel;
@@ -695,34 +695,18 @@ pub mod synth {
             )
             .unwrap()
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::synth::{ground_frame, pose_at, truth};
-    use super::*;
-
-    fn small_camera() -> CameraModel {
-        CameraModel {
-            width_px: 640,
-            height_px: 360,
-            f_px: 444.7,
-            x0_px: 319.5,
-            y0_px: 179.5,
-            ..CameraModel::phantom4rtk().without_distortion()
-        }
-    }
 
     /// Each track's first observation, and the errors of its later ones against the true image of that
     /// ground point.
-    #[derive(Default)]
-    struct Scores {
+    #[derive(Debug, Default)]
+    pub struct MatchScores {
         first: std::collections::HashMap<u16, (usize, Vector2<f64>)>,
         errors: Vec<f64>,
     }
 
-    impl Scores {
-        fn score(
+    impl MatchScores {
+        /// Scores keyframe `k`'s observations (`poses`: the true poses of every keyframe so far).
+        pub fn score(
             &mut self,
             camera: &CameraModel,
             poses: &[TiePose],
@@ -742,16 +726,29 @@ mod tests {
             }
         }
 
-        /// Matches, median and 90th percentile of their errors (printed).
-        fn summary(&mut self) -> (usize, f64, f64) {
+        /// Matches, median and 90th percentile of their errors (NaN when there is none).
+        pub fn summary(&mut self) -> (usize, f64, f64) {
             let e = &mut self.errors;
             e.sort_by(f64::total_cmp);
-            let (median, p90) = (e[e.len() / 2], e[e.len() * 9 / 10]);
-            println!(
-                "{} matches: median {median:.3} px, p90 {p90:.3} px",
-                e.len()
-            );
-            (e.len(), median, p90)
+            let at = |q: usize| e.get(e.len() * q / 10).copied().unwrap_or(f64::NAN);
+            (e.len(), at(5), at(9))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::synth::{MatchScores, ground_frame, pose_at};
+    use super::*;
+
+    fn small_camera() -> CameraModel {
+        CameraModel {
+            width_px: 640,
+            height_px: 360,
+            f_px: 444.7,
+            x0_px: 319.5,
+            y0_px: 179.5,
+            ..CameraModel::phantom4rtk().without_distortion()
         }
     }
 
@@ -773,7 +770,7 @@ mod tests {
         let camera = small_camera();
         let mut tracker = small_tracker(camera);
         let truth_poses: Vec<TiePose> = (0..5).map(|k| pose_at(5.0 * k as f64)).collect();
-        let mut scores = Scores::default();
+        let mut scores = MatchScores::default();
         for (k, p) in truth_poses.iter().enumerate() {
             let frame = ground_frame(&camera, p);
             // The reported attitude is 0.05° off about the camera's x axis.
@@ -789,6 +786,7 @@ mod tests {
             scores.score(&camera, &truth_poses, k, &obs);
         }
         let (n, median, p90) = scores.summary();
+        println!("{n} matches: median {median:.3} px, p90 {p90:.3} px");
         assert!(n > 40, "{n}");
         assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
     }
@@ -811,7 +809,7 @@ mod tests {
         let truth_poses: Vec<TiePose> = (0..errors_deg.len())
             .map(|k| pose_at(5.0 * k as f64))
             .collect();
-        let mut scores = Scores::default();
+        let mut scores = MatchScores::default();
         for (k, (p, e)) in truth_poses.iter().zip(errors_deg).enumerate() {
             let frame = ground_frame(&camera, p);
             let err = Vector3::from(e).map(f64::to_radians);
@@ -823,6 +821,7 @@ mod tests {
             scores.score(&camera, &truth_poses, k, &obs);
         }
         let (n, median, p90) = scores.summary();
+        println!("{n} matches: median {median:.3} px, p90 {p90:.3} px");
         assert!(n > 60, "{n}");
         assert!(median < 0.1 && p90 < 0.3, "median {median}, p90 {p90}");
     }
