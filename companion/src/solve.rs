@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
 
 use crate::associate::curve_gate::{Candidate, CurveGateConfig, Verdict, curve_gate};
@@ -321,6 +321,15 @@ pub struct SpacerEstimate {
     /// `a` is the shift, ENU metres, when every view of the window turns by 1σ of the bias about camera axis
     /// `a`. Empty when the setting is off.
     pub attitude_bias_shifts_m: Vec<(i64, Matrix3<f64>)>,
+    /// The part of `covariance_m2` that the spacer shares with the other spacers through the adjusted poses,
+    /// bias knots and boresight (their errors move every spacer a camera sees together): the marginal
+    /// covariance less the point's own part, m².
+    pub pose_covariance_m2: Matrix3<f64>,
+    /// The joint covariance of the pose part over all spacers of the solution, as independent errors (an
+    /// eigen-decomposition, [`pose_shifts`]): error `k` moves this spacer by the listed shift (1σ, ENU
+    /// metres); errors that move it less than 0.01 mm are left out. Summed over the errors, `shift shiftᵀ` is
+    /// `pose_covariance_m2`, and over two spacers' common errors their cross-covariance.
+    pub pose_shifts_m: Vec<(u32, Vector3<f64>)>,
 }
 
 /// A refined keyframe pose.
@@ -861,6 +870,44 @@ fn bias_shifts_per_point(
     out
 }
 
+/// Independent errors that make up the pose part of the points' joint covariance
+/// ([`crate::ba::SolverSummary::point_pose_covariance`], 3 rows and columns a point) over the points `points`:
+/// its eigen-decomposition `Σ λ_k v_k v_kᵀ`, error `k` moving point `i` by `√λ_k v_k[3i..3i + 3]`; per point the
+/// errors that move it by 0.01 mm or more (eigenvalues under 1e-12 of the largest, round-off, are left out).
+/// The covariance of any two points is then the sum of `shift_i shift_jᵀ` over their common errors.
+pub fn pose_shifts(joint: &DMatrix<f64>, points: &[usize]) -> Vec<Vec<(u32, Vector3<f64>)>> {
+    let n = points.len();
+    let mut out = vec![Vec::new(); n];
+    if n == 0
+        || points
+            .iter()
+            .any(|&p| 3 * p + 3 > joint.nrows().min(joint.ncols()))
+    {
+        return out;
+    }
+    let sub = DMatrix::from_fn(3 * n, 3 * n, |r, c| {
+        let v: f64 = 0.5
+            * (joint[(3 * points[r / 3] + r % 3, 3 * points[c / 3] + c % 3)]
+                + joint[(3 * points[c / 3] + c % 3, 3 * points[r / 3] + r % 3)]);
+        if v.is_finite() { v } else { 0.0 }
+    });
+    let eig = sub.symmetric_eigen();
+    let largest = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(*v));
+    for (k, &lambda) in eig.eigenvalues.iter().enumerate() {
+        if lambda.is_nan() || lambda <= 1e-12 * largest {
+            continue;
+        }
+        let scale = lambda.sqrt();
+        for (i, o) in out.iter_mut().enumerate() {
+            let d = Vector3::from_fn(|a, _| scale * eig.eigenvectors[(3 * i + a, k)]);
+            if d.norm() >= 1e-5 {
+                o.push((k as u32, d));
+            }
+        }
+    }
+    out
+}
+
 /// The centroid's share of a view's ray variance: `σc² / (σc² + (f · σatt)²)`, with `σatt` the RMS of the
 /// keyframe's reported attitude σ over the three axes. Where the attitude noise dwarfs the centroid's (an IMU of
 /// 0.7° is ≈ 17 px at f = 1334 px, share 0.004), how sharp a detection is hardly changes its ray, and a
@@ -1193,6 +1240,7 @@ fn solve_round(
         }
     }
     let covariances = second.point_covariances.clone().unwrap_or_default();
+    let pose_covariance = second.point_pose_covariance.clone();
     // Per-point residuals.
     let mut sq = vec![0.0f64; tracks.len()];
     let mut members: Vec<Vec<(u32, usize)>> = vec![Vec::new(); tracks.len()];
@@ -1238,6 +1286,7 @@ fn solve_round(
         input.keyframes[order[used_frames[c]]].capture_time_us as f64 * 1e-6
     });
     let mut spacers = Vec::new();
+    let mut spacer_tracks = Vec::new();
     for (p, (span_hint, _, _)) in tracks.iter().enumerate() {
         let n_views = members[p].len();
         if n_views < cfg.min_views {
@@ -1270,7 +1319,16 @@ fn solve_round(
             reprojection_rms_px: (sq[p] / n_views as f64).sqrt(),
             observations: std::mem::take(&mut members[p]),
             attitude_bias_shifts_m: bias_shifts.get(p).cloned().unwrap_or_default(),
+            pose_covariance_m2: Matrix3::zeros(),
+            pose_shifts_m: Vec::new(),
         });
+        spacer_tracks.push(p);
+    }
+    if let Some(joint) = &pose_covariance {
+        for (s, shifts) in spacers.iter_mut().zip(pose_shifts(joint, &spacer_tracks)) {
+            s.pose_covariance_m2 = shifts.iter().map(|(_, d)| d * d.transpose()).sum();
+            s.pose_shifts_m = shifts;
+        }
     }
     assign_phases(&mut spacers, &input.ledger, cfg.phase_gap_m);
     let poses = used_frames
@@ -1514,7 +1572,7 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
 
 #[cfg(test)]
 mod tests {
-    use super::{centroid_share_of_ray, score_sigma_scale, swing_chords};
+    use super::{centroid_share_of_ray, pose_shifts, score_sigma_scale, swing_chords};
     use crate::ledger::{LedgerEnu, TowerEnu};
     use nalgebra::Vector3;
 
@@ -1601,5 +1659,33 @@ mod tests {
             centroid_share_of_ray(1.0, f, &Vector3::repeat(f64::NAN)),
             1.0
         );
+    }
+
+    /// The pose shifts of a subset of points rebuild their part of the joint covariance (blocks and
+    /// cross-blocks), whichever points and order are asked for; a malformed request gives no shifts.
+    #[test]
+    fn pose_shifts_rebuild_the_joint_covariance_of_the_points_asked_for() {
+        // A 4-point joint covariance (cm-level, correlated) from a random factor.
+        let f = nalgebra::DMatrix::from_fn(12, 7, |r, c| {
+            0.01 * (((r * 7 + c * 3) % 11) as f64 - 5.0) / 5.0
+        });
+        let joint = &f * f.transpose();
+        let points = [3usize, 0, 2];
+        let shifts = pose_shifts(&joint, &points);
+        assert_eq!(shifts.len(), 3);
+        for (a, &pa) in points.iter().enumerate() {
+            for (b, &pb) in points.iter().enumerate() {
+                let mut got = nalgebra::Matrix3::zeros();
+                for (k, da) in &shifts[a] {
+                    if let Some((_, db)) = shifts[b].iter().find(|(j, _)| j == k) {
+                        got += da * db.transpose();
+                    }
+                }
+                let want = joint.fixed_view::<3, 3>(3 * pa, 3 * pb);
+                assert!((got - want).norm() < 1e-9, "{pa}, {pb}: {got} vs {want}");
+            }
+        }
+        assert!(pose_shifts(&joint, &[4]).iter().all(Vec::is_empty));
+        assert!(pose_shifts(&joint, &[]).is_empty());
     }
 }

@@ -507,6 +507,7 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
         .collect();
     let rise = SharedError {
         shifts_m: vec![Vector3::z() * 0.05; pts.len()],
+        in_point_covariance: false,
     };
     let plain = fit_span(&pts, &attach, &cfg, None).unwrap();
     let shared = fit_span_shared(&pts, std::slice::from_ref(&rise), &attach, &cfg, None).unwrap();
@@ -564,6 +565,7 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
     // A shared error must give one finite shift per point.
     let short = SharedError {
         shifts_m: vec![Vector3::z(); pts.len() - 1],
+        in_point_covariance: false,
     };
     assert!(matches!(
         fit_span_shared(&pts, &[short], &attach, &cfg, None),
@@ -571,6 +573,7 @@ fn shared_errors_widen_the_sigma_and_leave_the_sag() {
     ));
     let nan = SharedError {
         shifts_m: vec![Vector3::new(f64::NAN, 0.0, 0.0); pts.len()],
+        in_point_covariance: false,
     };
     assert!(matches!(
         fit_span_shared(&pts, &[nan], &attach, &cfg, None),
@@ -600,9 +603,11 @@ fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
         .collect();
     let rise = SharedError {
         shifts_m: vec![Vector3::z() * 0.10; pts.len()],
+        in_point_covariance: false,
     };
     let none = SharedError {
         shifts_m: vec![Vector3::zeros(); pts.len()],
+        in_point_covariance: false,
     };
     let a = fit_span(&pts, &attach, &held, None).unwrap();
     let b = fit_span_shared(&pts, std::slice::from_ref(&none), &attach, &gls, None).unwrap();
@@ -645,4 +650,82 @@ fn shared_errors_in_the_fit_tell_a_common_rise_from_a_sag_change() {
     assert!(e_gls < 0.8 * e_held, "{e_gls} vs {e_held}");
     assert!((0.85..1.15).contains(&z_gls), "{z_gls}");
     assert!((0.85..1.15).contains(&z_held), "{z_held}");
+}
+
+/// Shared errors that the points' covariances already hold (the adjustment's marginal covariances include its
+/// pose errors, `SharedError::in_point_covariance`) are counted once: each point's covariance is its own 2 cm
+/// plus 6 cm of height error of its own and a 2 cm rise common to all, those two given as shared errors as well
+/// (one per point and the common one, as the adjustment's eigen-decomposition gives them); the sag's σ is
+/// honest over 400 seeded trials, held in the σ or fitted (GLS) alike; counted twice (the flag off) it is too
+/// large.
+#[test]
+fn a_shared_error_held_in_the_point_covariances_is_counted_once() {
+    let s = paper_like();
+    let attach = s.attachments(0.01);
+    let (rise_m, own_up_m) = (0.02, 0.06);
+    let pts: Vec<SpanPoint> = stations(s.length(), 8)
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| {
+            let mut p = s.point(i as u64, x, 0.02);
+            p.covariance_m2[(2, 2)] += rise_m * rise_m + own_up_m * own_up_m;
+            p
+        })
+        .collect();
+    let errors = |held: bool| -> Vec<SharedError> {
+        let one = |i: usize| SharedError {
+            shifts_m: (0..pts.len())
+                .map(|j| Vector3::z() * if i == j { own_up_m } else { 0.0 })
+                .collect(),
+            in_point_covariance: held,
+        };
+        (0..pts.len())
+            .map(one)
+            .chain(std::iter::once(SharedError {
+                shifts_m: vec![Vector3::z() * rise_m; pts.len()],
+                in_point_covariance: held,
+            }))
+            .collect()
+    };
+    let gls = SpanConfig {
+        shared_errors_in_fit: true,
+        ..SpanConfig::default()
+    };
+    let cases = [
+        ("held once", SpanConfig::default(), errors(true)),
+        ("held once, fitted", gls, errors(true)),
+        ("counted twice", SpanConfig::default(), errors(false)),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(2535);
+    let common = Normal::new(0.0, rise_m).unwrap();
+    let own_up = Normal::new(0.0, own_up_m).unwrap();
+    let noise = Normal::new(0.0, 0.02).unwrap();
+    let truth = s.true_sag().0;
+    let trials = 400;
+    let mut z = [0.0; 3];
+    for _ in 0..trials {
+        let up = common.sample(&mut rng);
+        let noisy: Vec<SpanPoint> = noisy_and_risen(&pts, &mut rng, &noise, up)
+            .into_iter()
+            .map(|mut p| {
+                p.position_m.z += own_up.sample(&mut rng);
+                p
+            })
+            .collect();
+        for ((_, cfg, e), z) in cases.iter().zip(z.iter_mut()) {
+            let sag = fit_span_shared(&noisy, e, &attach, cfg, None)
+                .unwrap()
+                .catenary
+                .unwrap()
+                .sag;
+            *z += ((sag.sag_m - truth) / sag.sag_sigma_m).powi(2);
+        }
+    }
+    let z = z.map(|v| (v / trials as f64).sqrt());
+    for ((name, _, _), z) in cases.iter().zip(&z) {
+        println!("{name}: RMS error/σ {z:.3}");
+    }
+    assert!((0.85..1.15).contains(&z[0]), "{}", z[0]);
+    assert!((0.85..1.15).contains(&z[1]), "{}", z[1]);
+    assert!(z[2] < 0.88, "{}", z[2]);
 }

@@ -20,7 +20,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{DMatrix, Matrix3, SMatrix, SVector, Vector3};
 
 use super::BaError;
 use super::cholesky::ProfileMatrix;
@@ -120,6 +120,11 @@ pub struct SolverSummary {
     pub cost_history: Vec<f64>,
     /// Marginal covariance of every point (when asked for; `None` where the point's block is singular).
     pub point_covariances: Option<Vec<Option<Matrix3<f64>>>>,
+    /// With the covariances, the part of the joint covariance of the first `covariance_points` points that
+    /// comes through the cameras and the shared block (their common pose errors): the 3×3 block `(i, j)` is
+    /// `Cov(X_i, X_j)` for `i ≠ j`, and point `i`'s marginal covariance minus its own part `V_i⁻¹` for
+    /// `i = j`. `None` when not asked for or the reduced system is singular.
+    pub point_pose_covariance: Option<DMatrix<f64>>,
 }
 
 /// Precomputed structure of a problem.
@@ -593,59 +598,69 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         }
     }
 
+    /// Marginal covariances of the first `limit` points and, as one matrix, the part of their joint
+    /// covariance that comes through the cameras and the shared block: `Σ_ij = δ_ij V_i⁻¹ + B_iᵀ S⁻¹ B_j` with
+    /// `B_i = W_i V_i⁻¹` (the point's coupling to the reduced system `S`), so the matrix holds `B_iᵀ S⁻¹ B_j`
+    /// in rows `3i..3i+3` and columns `3j..3j+3` (zero for a point without a block).
     fn covariances(
         &self,
         s: &BundleState<M::Camera, M::Global>,
         limit: usize,
-    ) -> Vec<Option<Matrix3<f64>>> {
+    ) -> (Vec<Option<Matrix3<f64>>>, Option<DMatrix<f64>>) {
         let lz = self.linearize(s);
         let n = self.dim();
         let mut s_mat = ProfileMatrix::new(n, &self.st.first);
         let mut rhs = vec![0.0; n];
         let v_inv = self.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
         if s_mat.factor().is_err() {
-            return vec![None; self.n_points];
+            return (vec![None; self.n_points], None);
         }
         let gofs = self.n_cameras * C;
-        let mut out = vec![None; self.n_points];
-        let mut cols = vec![vec![0.0; n]; 3];
-        for (i, o) in out.iter_mut().enumerate().take(limit) {
+        let m = limit.min(self.n_points);
+        // B_i, sparse: the reduced-system indices point i touches and its three columns there.
+        let mut couplings: Vec<Vec<(usize, Vector3<f64>)>> = vec![Vec::new(); m];
+        for (i, b_i) in couplings.iter_mut().enumerate() {
             let Some(vinv) = v_inv[i] else { continue };
-            for col in cols.iter_mut() {
-                col.fill(0.0);
-            }
-            // B = W V⁻¹ (n × 3)
+            let mut dense: std::collections::BTreeMap<usize, Vector3<f64>> = Default::default();
             for &k in &self.st.by_point[self.st.point_start[i]..self.st.point_start[i + 1]] {
                 let Some(l) = &lz.lin[k] else { continue };
                 let c = self.obs[k].camera;
                 let bc = l.d_camera.transpose() * l.d_point * vinv;
                 let bg = l.d_global.transpose() * l.d_point * vinv;
-                for (b, col) in cols.iter_mut().enumerate() {
-                    for a in 0..C {
-                        col[c * C + a] += bc[(a, b)];
-                    }
-                    for a in 0..G {
-                        col[gofs + a] += bg[(a, b)];
-                    }
+                for a in 0..C {
+                    *dense.entry(c * C + a).or_insert_with(Vector3::zeros) += bc.row(a).transpose();
+                }
+                for a in 0..G {
+                    *dense.entry(gofs + a).or_insert_with(Vector3::zeros) += bg.row(a).transpose();
                 }
             }
-            let b_mat = cols.clone();
-            for col in cols.iter_mut() {
+            *b_i = dense.into_iter().collect();
+        }
+        let mut out = vec![None; self.n_points];
+        let mut joint = DMatrix::<f64>::zeros(3 * m, 3 * m);
+        let mut cols = vec![vec![0.0; n]; 3];
+        for j in 0..m {
+            let Some(vinv) = v_inv[j] else { continue };
+            for (b, col) in cols.iter_mut().enumerate() {
+                col.fill(0.0);
+                for (idx, v) in &couplings[j] {
+                    col[*idx] = v[b];
+                }
                 s_mat.solve_in_place(col);
             }
-            let mut cov = vinv;
-            for a in 0..3 {
-                for b in 0..3 {
-                    cov[(a, b)] += b_mat[a]
-                        .iter()
-                        .zip(&cols[b])
-                        .map(|(x, y)| x * y)
-                        .sum::<f64>();
+            for (i, b_i) in couplings.iter().enumerate() {
+                for (idx, v) in b_i {
+                    for a in 0..3 {
+                        for (b, col) in cols.iter().enumerate() {
+                            joint[(3 * i + a, 3 * j + b)] += v[a] * col[*idx];
+                        }
+                    }
                 }
             }
-            *o = Some(cov);
+            let cov = vinv + joint.fixed_view::<3, 3>(3 * j, 3 * j);
+            out[j] = Some(cov);
         }
-        out
+        (out, Some(joint))
     }
 }
 
@@ -807,9 +822,12 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
             nu *= 2.0;
         }
     };
-    let point_covariances = opts
-        .point_covariance
-        .then(|| solver.covariances(state, opts.covariance_points));
+    let (point_covariances, point_pose_covariance) = if opts.point_covariance {
+        let (marginal, joint) = solver.covariances(state, opts.covariance_points);
+        (Some(marginal), joint)
+    } else {
+        (None, None)
+    };
     Ok(SolverSummary {
         initial_cost,
         final_cost: cost,
@@ -820,5 +838,6 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
         excluded_observations,
         cost_history: history,
         point_covariances,
+        point_pose_covariance,
     })
 }

@@ -798,4 +798,160 @@ mod tests {
         assert!(PointPrior::new(mean, &Matrix3::from_diagonal_element(f64::NAN)).is_none());
         assert!(PointPrior::new(Vector3::new(f64::INFINITY, 0.0, 0.0), &cov).is_none());
     }
+
+    /// The solver's point covariances, marginal and joint, against the inverse of the dense Gauss–Newton
+    /// Hessian of a small survey (five cameras on a line under priors with bias knots and a free boresight,
+    /// four ground points seen by all of them).
+    #[test]
+    fn point_covariances_match_the_dense_inverse() {
+        use crate::ba::BundleState;
+        use crate::ba::solver::{SolverOptions, solve};
+        use nalgebra::DMatrix;
+        let camera = CameraModel::phantom4rtk();
+        let down = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.3);
+        let cams: Vec<SurveyCamera> = (0..5)
+            .map(|k| SurveyCamera {
+                world_from_camera: down * exp(Vector3::new(0.002 * k as f64, -0.001, 0.0)),
+                centre_m: Vector3::new(6.0 * k as f64, 0.3 * k as f64, 50.0),
+                swing_rad: 0.0,
+            })
+            .collect();
+        let points = [
+            Vector3::new(5.0, -4.0, 0.5),
+            Vector3::new(12.0, 6.0, -1.0),
+            Vector3::new(20.0, -2.0, 2.0),
+            Vector3::new(14.0, 1.0, 8.0),
+        ];
+        let model = SurveyModel {
+            camera,
+            sigma_px: 0.8,
+            priors: cams
+                .iter()
+                .enumerate()
+                .map(|(k, c)| PosePrior {
+                    world_from_camera: c.world_from_camera
+                        * exp(Vector3::new(0.001, -0.002, 0.0005)),
+                    centre_m: c.centre_m + Vector3::new(0.02, -0.01, 0.03),
+                    sigma_attitude_rad: Vector3::repeat(0.001),
+                    sigma_position_m: Vector3::new(0.02, 0.02, 0.03),
+                    time_s: 10.0 * k as f64,
+                })
+                .collect(),
+            sigma_boresight_rad: 0.002,
+            sigma_calibration_px: 10.0,
+            refine_boresight: true,
+            refine_calibration: false,
+            refine_focal: false,
+            bias: BiasKnots::covering(0.0, 40.0, 20.0, 0.001, 60.0),
+            point_priors: Vec::new(),
+            sigma_swing_rad: None,
+            point_chords: Vec::new(),
+        };
+        let g0 = SurveyGlobal::from_camera(&camera);
+        let mut observations = Vec::new();
+        for (c, cam) in cams.iter().enumerate() {
+            for (p, x) in points.iter().enumerate() {
+                let pixel = model.predict(c, cam, &g0, x).unwrap().pixel;
+                // A little disagreement, so the solution is not the truth.
+                let jitter = Vector2::new(
+                    0.3 * ((c + 2 * p) % 3) as f64 - 0.3,
+                    0.2 * ((c * p) % 2) as f64,
+                );
+                observations.push(Observation {
+                    camera: c,
+                    point: p,
+                    observed: pixel + jitter,
+                    sigma_scale: 1.0,
+                });
+            }
+        }
+        let mut state = BundleState {
+            cameras: cams.clone(),
+            global: g0,
+            points: points.to_vec(),
+        };
+        let opts = SolverOptions {
+            point_covariance: true,
+            ..SolverOptions::default()
+        };
+        let summary = solve(&model, &mut state, &observations, &opts).unwrap();
+        let marginal = summary.point_covariances.clone().unwrap();
+        let joint = summary.point_pose_covariance.clone().unwrap();
+
+        // Dense Hessian JᵀJ over [cameras | free globals | points] at the solution.
+        let free: Vec<usize> = (0..GLOBAL_DIM)
+            .filter(|&a| model.global_free()[a])
+            .collect();
+        let (nc, ng, np) = (cams.len() * CAMERA_DIM, free.len(), 3 * points.len());
+        let n = nc + ng + np;
+        let mut h = DMatrix::<f64>::zeros(n, n);
+        for o in &observations {
+            let (cam, x) = (&state.cameras[o.camera], &state.points[o.point]);
+            let l = model.linearize(o, cam, &state.global, x).unwrap();
+            let mut j = DMatrix::<f64>::zeros(2, n);
+            for a in 0..CAMERA_DIM {
+                j.set_column(o.camera * CAMERA_DIM + a, &l.d_camera.column(a));
+            }
+            for (k, &a) in free.iter().enumerate() {
+                j.set_column(nc + k, &l.d_global.column(a));
+            }
+            for a in 0..3 {
+                j.set_column(nc + ng + 3 * o.point + a, &l.d_point.column(a));
+            }
+            h += j.transpose() * j;
+        }
+        for (c, cam) in state.cameras.iter().enumerate() {
+            let pr = model.camera_prior(c, cam).unwrap();
+            let jj = pr.jacobian.transpose() * pr.jacobian;
+            for a in 0..CAMERA_DIM {
+                for b in 0..CAMERA_DIM {
+                    h[(c * CAMERA_DIM + a, c * CAMERA_DIM + b)] += jj[(a, b)];
+                }
+            }
+        }
+        let pg = model.global_prior(&state.global).unwrap();
+        let jj = pg.jacobian.transpose() * pg.jacobian;
+        for (k, &a) in free.iter().enumerate() {
+            for (l, &b) in free.iter().enumerate() {
+                h[(nc + k, nc + l)] += jj[(a, b)];
+            }
+        }
+        let cov = h.clone().try_inverse().unwrap();
+        let v_inv = |i: usize| {
+            // The point's own block: the inverse of its Hessian block.
+            h.view((nc + ng + 3 * i, nc + ng + 3 * i), (3, 3))
+                .clone_owned()
+                .try_inverse()
+                .unwrap()
+        };
+        for (i, m) in marginal.iter().enumerate() {
+            let dense = cov.view((nc + ng + 3 * i, nc + ng + 3 * i), (3, 3));
+            let m = m.unwrap();
+            assert!(
+                (m - dense).norm() < 1e-6 * dense.norm(),
+                "point {i}: {m} vs {dense}"
+            );
+            for j in 0..points.len() {
+                let dense = cov
+                    .view((nc + ng + 3 * i, nc + ng + 3 * j), (3, 3))
+                    .clone_owned();
+                let expect = if i == j { dense - v_inv(i) } else { dense };
+                let got = joint.view((3 * i, 3 * j), (3, 3));
+                assert!(
+                    (got - &expect).norm()
+                        < 1e-6 * cov.view((nc + ng + 3 * i, nc + ng + 3 * i), (3, 3)).norm(),
+                    "points {i}, {j}: {got} vs {expect}"
+                );
+            }
+        }
+        // The common pose errors are a real part of these points' errors: they correlate.
+        let (a, b) = (
+            joint[(2, 5)],
+            (marginal[0].unwrap()[(2, 2)] * marginal[1].unwrap()[(2, 2)]).sqrt(),
+        );
+        assert!(
+            a.abs() > 0.05 * b,
+            "height correlation of points 0 and 1: {a} of {b}"
+        );
+    }
 }

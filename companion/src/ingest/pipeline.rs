@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::geodesy::LocalFrame;
 
 use super::solver::{AdjustedPose, SolveOutcome, SolverError, SurveySolver};
@@ -262,7 +262,8 @@ impl PipelineSolver {
                 covariance_m2: s.covariance_m2,
             })
             .collect();
-        let shared = shared_bias_errors(spacers);
+        let mut shared = shared_bias_errors(spacers);
+        shared.extend(shared_pose_errors(spacers));
         let result = fit_span_shared(&points, &shared, &attachments, &self.span, ground)
             .map_err(|e| SolverError(format!("span {span} phase {phase_name}: {e}")))?;
         let span_u32 = u32::try_from(span).unwrap_or(u32::MAX);
@@ -282,6 +283,31 @@ pub fn span_reports(spans: &[SpanRecord]) -> Vec<SpanReport> {
     spans
         .iter()
         .filter_map(|s| serde_json::from_value(s.detail.clone()).ok())
+        .collect()
+}
+
+/// The adjustment's common pose errors of a span's spacers ([`SpacerEstimate::pose_shifts_m`]): one shared
+/// error per eigen-component that moves any of them, zero for a spacer it does not move.
+fn shared_pose_errors(spacers: &[&SpacerEstimate]) -> Vec<SharedError> {
+    let mut keys: Vec<u32> = spacers
+        .iter()
+        .flat_map(|s| s.pose_shifts_m.iter().map(|(k, _)| *k))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.into_iter()
+        .map(|k| SharedError {
+            shifts_m: spacers
+                .iter()
+                .map(|s| {
+                    s.pose_shifts_m
+                        .iter()
+                        .find(|(j, _)| *j == k)
+                        .map_or_else(Vector3::zeros, |(_, d)| *d)
+                })
+                .collect(),
+            in_point_covariance: true,
+        })
         .collect()
 }
 
@@ -325,7 +351,10 @@ fn shared_bias_errors(spacers: &[&SpacerEstimate]) -> Vec<SharedError> {
             let shifts_m = (0..spacers.len())
                 .map(|p| (k..n).map(|i| shift[i][p].column(axis) * l[(i, k)]).sum())
                 .collect();
-            out.push(SharedError { shifts_m });
+            out.push(SharedError {
+                shifts_m,
+                in_point_covariance: false,
+            });
         }
     }
     out

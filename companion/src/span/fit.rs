@@ -64,14 +64,31 @@ pub fn fit_span_shared(
     let xb = plane.station_x_m(span_s_m);
     let floor = Matrix2::identity() * cfg.min_sigma_m.powi(2);
 
+    // Per point, the part of its covariance that errors shared with the other points also hold.
+    let held: Vec<Matrix3<f64>> = (0..points.len())
+        .map(|i| {
+            shared
+                .iter()
+                .filter(|e| e.in_point_covariance)
+                .map(|e| e.shifts_m[i] * e.shifts_m[i].transpose())
+                .sum()
+        })
+        .collect();
     let mut obs: Vec<Observation> = points
         .iter()
-        .map(|p| {
+        .zip(&held)
+        .map(|(p, held)| {
             let xy = plane.to_xy(&p.position_m);
+            // Fitted with the shared errors (GLS), a point carries only its own part.
+            let own = if cfg.shared_errors_in_fit {
+                p.covariance_m2 - held
+            } else {
+                p.covariance_m2
+            };
             Observation {
                 x_m: xy.x,
                 y_m: xy.y,
-                covariance_m2: plane.xy_covariance(&p.covariance_m2) + floor,
+                covariance_m2: plane.xy_covariance(&own) + floor,
                 spacer: true,
             }
         })
@@ -167,17 +184,36 @@ pub fn fit_span_shared(
         else {
             return cov;
         };
-        for e in shared {
+        let response = |shifts: &mut dyn Iterator<Item = (usize, Vector3<f64>)>| {
             let mut moved = obs.clone();
-            for ((o, p), d) in moved.iter_mut().zip(points).zip(&e.shifts_m) {
-                let xy = plane.to_xy(&(p.position_m + d));
-                o.x_m = xy.x;
-                o.y_m = xy.y;
+            for (i, d) in shifts {
+                let xy = plane.to_xy(&(points[i].position_m + d));
+                moved[i].x_m = xy.x;
+                moved[i].y_m = xy.y;
             }
-            if let Some(c) = refit_with_weights(f.curve.kind(), &moved, f, cfg) {
-                let dp = c.params() - base;
-                if dp.iter().all(|v| v.is_finite()) {
-                    cov += dp * dp.transpose();
+            refit_with_weights(f.curve.kind(), &moved, f, cfg)
+                .map(|c| c.params() - base)
+                .filter(|dp| dp.iter().all(|v| v.is_finite()))
+        };
+        for e in shared {
+            if let Some(dp) = response(&mut e.shifts_m.iter().copied().enumerate()) {
+                cov += dp * dp.transpose();
+            }
+        }
+        // What the independent covariance already holds of those errors: each point's held part alone.
+        for (i, h) in held.iter().enumerate() {
+            if h.iter().all(|v| *v == 0.0) {
+                continue;
+            }
+            let eig = h.symmetric_eigen();
+            for (k, &lambda) in eig.eigenvalues.iter().enumerate() {
+                if lambda > 0.0
+                    && let Some(dp) = response(&mut std::iter::once((
+                        i,
+                        eig.eigenvectors.column(k) * lambda.sqrt(),
+                    )))
+                {
+                    cov -= dp * dp.transpose();
                 }
             }
         }

@@ -20,11 +20,16 @@ pub struct SpanPoint {
 }
 
 /// An error shared by several spacers of a span (one window of the attitude bias about one camera axis,
-/// [`crate::solve::SpacerEstimate::attitude_bias_shifts_m`]): its 1σ shift of every point, ENU metres, in the
-/// order of the span's points (zero for a point it does not touch).
+/// [`crate::solve::SpacerEstimate::attitude_bias_shifts_m`], or one of the adjustment's common pose errors,
+/// [`crate::solve::SpacerEstimate::pose_shifts_m`]): its 1σ shift of every point, ENU metres, in the order of
+/// the span's points (zero for a point it does not touch).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SharedError {
     pub shifts_m: Vec<Vector3<f64>>,
+    /// The error is already part of each point's own covariance (`SpanPoint::covariance_m2`: the adjustment's
+    /// marginal covariances hold the pose errors), so the fit counts only what it adds between points: the
+    /// sum over such errors of `shift shiftᵀ` at each point is taken out of that point's covariance again.
+    pub in_point_covariance: bool,
 }
 
 /// A known attachment height (from the tower ledger): the conductor attaches at the tower's station along the
