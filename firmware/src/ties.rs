@@ -208,6 +208,16 @@ struct Template {
     inv_h: Matrix2<f64>,
 }
 
+/// The plane's warp from a track's first keyframe to the current one around a point, to second order.
+struct LocalWarp {
+    /// Where the point is predicted, current tracking pixels.
+    centre: Vector2<f64>,
+    /// ∂ current / ∂ first-keyframe tracking pixels.
+    jac: Matrix2<f64>,
+    /// ∂²/∂x², ∂²/∂x∂y, ∂²/∂y²: current tracking pixels per first-keyframe tracking pixel squared.
+    curv: [Vector2<f64>; 3],
+}
+
 #[derive(Debug, Clone)]
 struct Track {
     id: u16,
@@ -380,6 +390,27 @@ impl TieTracker {
         Some((centre, Matrix2::from_columns(&[dx * 0.5, dy * 0.5])))
     }
 
+    /// [`Self::predict_with_jacobian`] and the warp's second derivatives there.
+    fn predict_with_curvature(
+        &self,
+        t: &Track,
+        pose: &TiePose,
+        y: Vector2<f64>,
+    ) -> Option<LocalWarp> {
+        let p = |d: Vector2<f64>| self.predict(t, pose, y + d);
+        let (x1, y1) = (Vector2::x(), Vector2::y());
+        let centre = p(Vector2::zeros())?;
+        let (xp, xm, yp, ym) = (p(x1)?, p(-x1)?, p(y1)?, p(-y1)?);
+        let (pp, pm, mp, mm) = (p(x1 + y1)?, p(x1 - y1)?, p(y1 - x1)?, p(-x1 - y1)?);
+        let jac = Matrix2::from_columns(&[(xp - xm) * 0.5, (yp - ym) * 0.5]);
+        let curv = [
+            xp - centre * 2.0 + xm,
+            (pp - pm - mp + mm) * 0.25,
+            yp - centre * 2.0 + ym,
+        ];
+        Some(LocalWarp { centre, jac, curv })
+    }
+
     /// The keyframe's common image shift from the tracks' predictions (current tracking pixels), or `None`
     /// when fewer than [`MIN_SHIFT_VOTES`] tracks find a clear match: every track's coarse template is
     /// searched over ±`search_px` around its prediction (zero-mean normalised correlation on every other
@@ -489,13 +520,23 @@ impl TieTracker {
             let img = images[level];
             for _ in 0..20 {
                 let y = t.p0 + offset;
-                let (centre, jac) = self.predict_with_jacobian(t, pose, y)?;
+                let LocalWarp { centre, jac, curv } = self.predict_with_curvature(t, pose, y)?;
                 // The level's pixel of a tracking pixel p: (p − (k − 1)/2) / k.
                 let c = (centre - Vector2::repeat(0.5 * (k - 1.0))) / k;
+                // The warp to second order: the plane's homography bends the patch (its magnification
+                // changes across it), which an affine warp leaves as a bias of a few hundredths of a pixel
+                // that grows with the track's age.
+                let curv = curv.map(|h| h * k);
                 let mut vals = Vec::with_capacity(tmpl.values.len());
                 for dy in -r..=r {
                     for dx in -r..=r {
-                        let q = c + jac * Vector2::new(dx as f64, dy as f64);
+                        let (fx, fy) = (dx as f64, dy as f64);
+                        let q = c
+                            + jac * Vector2::new(fx, fy)
+                            + 0.5
+                                * (curv[0] * (fx * fx)
+                                    + curv[1] * (2.0 * fx * fy)
+                                    + curv[2] * (fy * fy));
                         vals.push(img.sample(q.x, q.y)?);
                     }
                 }
@@ -869,5 +910,58 @@ mod tests {
         let p = Vector2::new(100.0, 50.0);
         assert_eq!(t.to_full(p), Vector2::new(200.5, 100.5));
         assert_eq!(t.to_tracking(t.to_full(p)), p);
+    }
+
+    /// As the camera flies towards the ground, a feature's image grows and its magnification changes across
+    /// the patch: matched through an affine warp, the tracks drift with their age (here +0.0985 px down the
+    /// image by the 8th keyframe; the survey's half-resolution camera +0.024 px), which the ground's
+    /// adjustment cannot tell from a tilt (on paper's seed 4 a 45 mdeg tilt changes a track's residuals by
+    /// about 0.06 px end to end); with the warp to second order the mean error stays flat (+0.0014 px by the
+    /// 8th). Exact plane and poses, the test camera, 16 keyframes 5 m apart.
+    #[test]
+    fn tracks_do_not_drift_as_the_ground_comes_closer() {
+        let camera = small_camera();
+        let cfg = TieConfig {
+            max_tracks: 60,
+            min_spacing_px: 10.0,
+            window_px: 21,
+            ..TieConfig::default()
+        };
+        let mut tracker = TieTracker::new(cfg, camera);
+        let poses: Vec<TiePose> = (0..16).map(|k| pose_at(5.0 * k as f64)).collect();
+        let mut first: std::collections::HashMap<u16, (usize, Vector2<f64>)> = Default::default();
+        let mut by_age = [(0usize, Vector2::<f64>::zeros()); 8];
+        for (k, p) in poses.iter().enumerate() {
+            let (obs, _) = tracker
+                .step(&ground_frame(&camera, p), p, &|_| false)
+                .unwrap();
+            for o in &obs {
+                match first.get(&o.track) {
+                    None => {
+                        first.insert(o.track, (k, o.pixel));
+                    }
+                    Some(&(k0, px0)) => {
+                        let e = o.pixel - synth::truth(&camera, &poses[k0], p, px0);
+                        by_age[k - k0].0 += 1;
+                        by_age[k - k0].1 += e;
+                    }
+                }
+            }
+        }
+        let mean: Vec<Vector2<f64>> = by_age[1..]
+            .iter()
+            .map(|(n, s)| s / (*n).max(1) as f64)
+            .collect();
+        for (a, (m, (n, _))) in mean.iter().zip(&by_age[1..]).enumerate() {
+            println!(
+                "age {}: {n} matches, mean error ({:+.4}, {:+.4}) px",
+                a + 1,
+                m.x,
+                m.y
+            );
+        }
+        assert!(by_age[7].0 > 50, "{}", by_age[7].0);
+        let late = (mean[4] + mean[5] + mean[6]) / 3.0;
+        assert!(late.y.abs() < 0.006 && late.x.abs() < 0.01, "{late}");
     }
 }
