@@ -1,11 +1,11 @@
 //! Procedural ground seen by the camera: land-cover cells (grass, crops, forest, water, houses, soil, gravel,
 //! snow, wetland) and roads with markings, textured from a small tiled value-noise table, draped on the terrain.
 //!
-//! The ground position under every pixel comes from exact rays (through the full distortion model) on a
-//! 16-pixel grid, intersected with the terrain (converged to a micrometre) and interpolated in between as ray
-//! direction and inverse range, which is exact for flat ground: every ground point is drawn within 0.1 px of
-//! its projection below the top sixth of an oblique 4K frame (0.2 px above), so the background moves like real
-//! ground and features tracked on it are tie points. Colours are shaded adaptively (exactly at
+//! The ground position under every pixel comes from exact rays (through the full distortion model) on an
+//! 8-pixel grid, intersected with the terrain (converged to a micrometre) and interpolated in between as ray
+//! direction and inverse range, which is exact for flat ground: every ground point is drawn within 0.022 px of
+//! its projection below the top sixth of an oblique 4K frame (0.046 px above; at half resolution 0.045 and
+//! 0.089 px), so the background moves like real ground and features tracked on it are tie points. Colours are shaded adaptively (exactly at
 //! 4-pixel block corners, interpolated inside flat blocks, exactly per pixel elsewhere); see [`fill_background`].
 
 use std::sync::{Arc, OnceLock};
@@ -483,7 +483,7 @@ fn ground_hit(
 }
 
 /// Side of the ray-node grid, pixels (exact rays through the distortion model, bilinear in between).
-const NODE_STEP: usize = 16;
+const NODE_STEP: usize = 8;
 /// Side of an adaptive shading block, pixels.
 pub const BLOCK_PX: usize = 4;
 /// A block whose four corner colours differ by less than this (any channel, 0..1) is bilinearly interpolated
@@ -784,7 +784,21 @@ mod tests {
     /// average and up to 21 px in the top sixth of a paper-survey frame, 0.04–0.09 px below it).
     #[test]
     fn the_ground_is_drawn_where_the_camera_projects_it() {
-        let cam = CameraModel::phantom4rtk();
+        // The full-resolution camera and the half-resolution one of the test surveys.
+        for (scale, far_limit, near_limit) in [(1.0, 0.08, 0.04), (0.5, 0.15, 0.08)] {
+            let cam = crate::scenario::CameraSpec {
+                scale,
+                ..Default::default()
+            }
+            .camera_model()
+            .unwrap();
+            ground_drawn_within(&cam, far_limit, near_limit);
+        }
+    }
+
+    /// Every ground point drawn within `far_limit` px of its projection in the top sixth of the frame (ranges
+    /// over 150 m) and within `near_limit` px below, with a mean under 0.01 px.
+    fn ground_drawn_within(cam: &CameraModel, far_limit: f64, near_limit: f64) {
         let axis = vec![
             (Vector2::new(-2000.0, -1000.0), 76.0),
             (Vector2::new(2000.0, 1100.0), 88.0),
@@ -799,7 +813,7 @@ mod tests {
             centre + ahead * 35f64.to_radians().cos() - Vector3::z() * 35f64.to_radians().sin();
         let pose = crate::render::CameraPose::look_at(centre, target).unwrap();
         let canvas = Canvas::new(0, 0, cam.width_px as usize, cam.height_px as usize);
-        let grid = RayGrid::new(&canvas, &cam, &pose.world_from_camera, &centre, &terrain, 0);
+        let grid = RayGrid::new(&canvas, cam, &pose.world_from_camera, &centre, &terrain, 0);
         let back = |e: f64, n: f64| {
             cam.project(&pose.to_camera(&terrain.ground_point(e, n)))
                 .unwrap()
@@ -807,11 +821,12 @@ mod tests {
         let top = cam.height_px as i64 / 6;
         let (mut exact_max, mut far_max, mut near_max) = (0.0f64, 0.0f64, 0.0f64);
         let (mut near_sum, mut near_n) = (Vector2::zeros(), 0usize);
-        for v in (0..cam.height_px as i64).step_by(5) {
-            for u in (0..cam.width_px as i64).step_by(5) {
+        let step = (5.0 * f64::from(cam.width_px) / 3840.0).ceil() as usize;
+        for v in (0..cam.height_px as i64).step_by(step) {
+            for u in (0..cam.width_px as i64).step_by(step) {
                 let px = Vector2::new(u as f64, v as f64);
                 let Some(hit) =
-                    ground_hit(&cam, &pose.world_from_camera, &centre, &terrain, px.x, px.y)
+                    ground_hit(cam, &pose.world_from_camera, &centre, &terrain, px.x, px.y)
                 else {
                     continue;
                 };
@@ -830,14 +845,15 @@ mod tests {
         }
         let near_mean = near_sum / near_n as f64;
         eprintln!(
-            "exact hits {exact_max:.2e} px; interpolated: top sixth max {far_max:.3} px, below max {near_max:.3} px, \
-             mean ({:.4}, {:.4}) px over {near_n}",
-            near_mean.x, near_mean.y
+            "{} px wide: exact hits {exact_max:.2e} px; interpolated: top sixth max {far_max:.3} px, below max \
+             {near_max:.3} px, mean ({:.4}, {:.4}) px over {near_n}",
+            cam.width_px, near_mean.x, near_mean.y
         );
         assert!(exact_max < 1e-3, "exact hits miss by {exact_max} px");
-        // Measured: 0.163 px in the top sixth (ranges over 150 m), 0.069 px below, means under 0.006 px.
+        // Measured with 8-px nodes: 3840 px wide 0.046 px in the top sixth, 0.022 px below; 1920 px wide
+        // 0.089 / 0.045 px. With the 16-px nodes before: 0.188 / 0.090 px at 3840, 0.371 / 0.176 px at 1920.
         assert!(
-            far_max < 0.25 && near_max < 0.1,
+            far_max < far_limit && near_max < near_limit,
             "{far_max} / {near_max} px"
         );
         assert!(near_mean.norm() < 0.01, "{near_mean:?}");
