@@ -28,7 +28,13 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
         rendered frames of the same seed, the samples of those keyframes against the true poses as well (the
         sampler's own error, per sub-conductor and by range)
 
-`poses`, `spacers` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
+    python training/survey_diagnostics.py ties target/survey/paper /tmp/r4k
+        the stored tie tracks whose keyframes were all rendered (render a range of consecutive frames:
+        `--first F --count N`) against the true poses: per window of consecutive rendered frames, the tilt
+        (a turn of every camera about its x axis) that the tracks alone prefer and its 1σ, from their χ² with
+        each track re-triangulated (a biased tracker shows here as a tilt)
+
+`poses`, `spacers`, `ties` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
 """
 from __future__ import annotations
@@ -335,12 +341,99 @@ def curves(out_dir: str, render_dir: Path | None = None, gate_px: float = 3.0) -
         for lo, hi in [(0, 30), (30, 45), (45, 70), (70, 1000)] for m in [(b[:, 3] >= lo) & (b[:, 3] < hi)] if m.any()))
 
 
+def _tie_tracks(db, max_gap: int = 8) -> list[list[tuple[int, float, float]]]:
+    """The stored `Ties` packets as tracks: per track id, its (capture time µs, u, v) in keyframe order, split
+    where a track id reappears more than `max_gap` keyframes later (ids are reused)."""
+    time_of = dict(db.execute("SELECT frame_id, capture_time_us FROM keyframes"))
+    by_id: dict[int, list] = {}
+    for (p,) in db.execute("SELECT payload FROM packets WHERE kind = 'ties'"):
+        i, vals = 2, []
+        for _ in range(2):  # frame_seq, observation count: LEB128 varints
+            v = shift = 0
+            while True:
+                b = p[i]
+                i += 1
+                v |= (b & 0x7F) << shift
+                shift += 7
+                if b < 0x80:
+                    break
+            vals.append(v)
+        frame, n = vals
+        if frame not in time_of:
+            continue
+        for k in range(n):
+            o = p[i + 6 * k : i + 6 * k + 6]
+            track = int.from_bytes(o[0:2], "little")
+            u, v = int.from_bytes(o[2:4], "little") / 16, int.from_bytes(o[4:6], "little") / 16
+            by_id.setdefault(track, []).append((frame, time_of[frame], u, v))
+    tracks = []
+    for obs in by_id.values():
+        obs.sort()
+        cur = [obs[0]]
+        for a in obs[1:]:
+            if a[0] - cur[-1][0] > max_gap:
+                tracks.append(cur)
+                cur = []
+            cur.append(a)
+        tracks.append(cur)
+    return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
+
+
+def ties(out_dir: str, render_dir: Path, sigma_px: float = 0.55) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import tie_tracks as tt
+
+    d = Path(out_dir)
+    db = sqlite3.connect(f"file:{d / 'ground.db'}?mode=ro", uri=True)
+    cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+    true = {fr["capture_time_us"]: (fr["frame"], np.array(fr["camera_centre_enu"]),
+                                    quat_matrix(*fr["world_from_camera_wxyz"])) for fr in frames(render_dir)}
+    # Windows of consecutive rendered frames.
+    windows, last = [], None
+    for t, (frame, _, _) in sorted(true.items()):
+        if last is None or frame != last + 1:
+            windows.append([])
+        windows[-1].append(t)
+        last = frame
+    tracks = _tie_tracks(db)
+
+    def chi2(times: set, tilt_mdeg: float) -> float:
+        a = np.radians(tilt_mdeg / 1000)
+        turn = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+        total = 0.0
+        for tr in tracks:
+            if not all(t in times for t, _, _ in tr):
+                continue
+            cs = [true[t][1] for t, _, _ in tr]
+            rs = [true[t][2] @ turn for t, _, _ in tr]
+            obs = np.array([[[u, v] for _, u, v in tr]])
+            with np.errstate(all="ignore"):
+                try:
+                    res = tt.residuals(cam, cs, rs, obs, tt.triangulate(cam, cs, rs, obs))[0]
+                except np.linalg.LinAlgError:
+                    continue
+            if np.all(np.isfinite(res)) and np.abs(res).max() <= 3:
+                total += float((res ** 2).sum()) / sigma_px ** 2
+        return total
+
+    print(f"tie tracks vs the true poses, χ² at {sigma_px} px per coordinate; tilt = every camera turned about x")
+    for w in windows:
+        times = set(w)
+        n = sum(all(t in times for t, _, _ in tr) for tr in tracks)
+        if n < 20:
+            continue
+        trial = np.arange(-90.0, 91.0, 15.0)
+        c2, c1, _ = np.polyfit(trial, [chi2(times, m) for m in trial], 2)
+        f0, f1 = true[w[0]][0], true[w[-1]][0]
+        print(f"frames {f0}–{f1}: {n} tracks, preferred tilt {-c1 / (2 * c2):+.1f} ± {1 / np.sqrt(c2):.1f} mdeg")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] in ("spacers", "curves"):
         {"spacers": spacers, "curves": curves}[sys.argv[1]](sys.argv[2])
     elif len(sys.argv) == 4 and sys.argv[1] == "curves":
         curves(sys.argv[2], Path(sys.argv[3]))
-    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids"):
-        {"poses": poses, "centroids": centroids}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
+    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties"):
+        {"poses": poses, "centroids": centroids, "ties": ties}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
     else:
         sys.exit(__doc__)
