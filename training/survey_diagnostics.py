@@ -217,24 +217,30 @@ def segment_offsets(uv: np.ndarray, ok: np.ndarray, pts: np.ndarray):
     return pts[:, None, :] - (p0[None] + t[..., None] * dv[None]), dv / np.sqrt(len2)[:, None]
 
 
+def _frame_and_count(payload: bytes) -> tuple[int, int, int]:
+    """A `Conductors` or `Ties` packet's keyframe seq and item count (LEB128 varints after the two header
+    bytes), and where its items start."""
+    i, vals = 2, []
+    for _ in range(2):
+        v = shift = 0
+        while True:
+            b = payload[i]
+            i += 1
+            v |= (b & 0x7F) << shift
+            shift += 7
+            if b < 0x80:
+                break
+        vals.append(v)
+    return vals[0], vals[1], i
+
+
 def _conductor_samples(db) -> dict:
     """(epoch, frame_id) → N×2 sample pixels, decoded from the stored `Conductors` packets."""
     out = {}
     rows = db.execute("SELECT s.epoch, p.payload FROM packets p JOIN streams s ON p.stream_id = s.id "
                       "WHERE p.kind = 'conductors'")
     for epoch, p in rows:
-        i, vals = 2, []
-        for _ in range(2):  # frame_seq, sample count: LEB128 varints
-            v = shift = 0
-            while True:
-                b = p[i]
-                i += 1
-                v |= (b & 0x7F) << shift
-                shift += 7
-                if b < 0x80:
-                    break
-            vals.append(v)
-        frame, n = vals
+        frame, n, i = _frame_and_count(p)
         a = np.frombuffer(bytes(p[i : i + 5 * n]), dtype=np.uint8).reshape(n, 5).astype(np.int64)
         out[(epoch, frame)] = np.stack([(a[:, 0] | a[:, 1] << 8) / 16.0, (a[:, 2] | a[:, 3] << 8) / 16.0], 1)
     return out
@@ -347,18 +353,7 @@ def _tie_tracks(db, max_gap: int = 8) -> list[list[tuple[int, float, float]]]:
     time_of = dict(db.execute("SELECT frame_id, capture_time_us FROM keyframes"))
     by_id: dict[int, list] = {}
     for (p,) in db.execute("SELECT payload FROM packets WHERE kind = 'ties'"):
-        i, vals = 2, []
-        for _ in range(2):  # frame_seq, observation count: LEB128 varints
-            v = shift = 0
-            while True:
-                b = p[i]
-                i += 1
-                v |= (b & 0x7F) << shift
-                shift += 7
-                if b < 0x80:
-                    break
-            vals.append(v)
-        frame, n = vals
+        frame, n, i = _frame_and_count(p)
         if frame not in time_of:
             continue
         for k in range(n):
