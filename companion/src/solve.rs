@@ -322,13 +322,11 @@ pub struct SpacerEstimate {
     /// `a`. Empty when the setting is off.
     pub attitude_bias_shifts_m: Vec<(i64, Matrix3<f64>)>,
     /// The part of `covariance_m2` that the spacer shares with the other spacers through the adjusted poses,
-    /// bias knots and boresight (their errors move every spacer a camera sees together): the marginal
-    /// covariance less the point's own part, m².
-    pub pose_covariance_m2: Matrix3<f64>,
-    /// The joint covariance of the pose part over all spacers of the solution, as independent errors (an
-    /// eigen-decomposition, [`pose_shifts`]): error `k` moves this spacer by the listed shift (1σ, ENU
-    /// metres); errors that move it less than 0.01 mm are left out. Summed over the errors, `shift shiftᵀ` is
-    /// `pose_covariance_m2`, and over two spacers' common errors their cross-covariance.
+    /// bias knots and boresight (their errors move every spacer a camera sees together), as independent errors
+    /// over all spacers of the solution (an eigen-decomposition, [`pose_shifts`]): error `k` moves this spacer
+    /// by the listed shift (1σ, ENU metres); errors that move it less than 0.01 mm are left out. Summed over
+    /// the errors, `shift shiftᵀ` is the marginal covariance less the point's own part, and over two spacers'
+    /// common errors their cross-covariance.
     pub pose_shifts_m: Vec<(u32, Vector3<f64>)>,
 }
 
@@ -1319,14 +1317,12 @@ fn solve_round(
             reprojection_rms_px: (sq[p] / n_views as f64).sqrt(),
             observations: std::mem::take(&mut members[p]),
             attitude_bias_shifts_m: bias_shifts.get(p).cloned().unwrap_or_default(),
-            pose_covariance_m2: Matrix3::zeros(),
             pose_shifts_m: Vec::new(),
         });
         spacer_tracks.push(p);
     }
     if let Some(joint) = &pose_covariance {
         for (s, shifts) in spacers.iter_mut().zip(pose_shifts(joint, &spacer_tracks)) {
-            s.pose_covariance_m2 = shifts.iter().map(|(_, d)| d * d.transpose()).sum();
             s.pose_shifts_m = shifts;
         }
     }
