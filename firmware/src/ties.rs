@@ -374,29 +374,9 @@ impl TieTracker {
         Ok((out, stats))
     }
 
-    /// Where the track's feature is predicted in the current keyframe (tracking pixels) from its first
-    /// keyframe's pixel `y`, and the warp's Jacobian there (first-keyframe to current tracking pixels).
-    fn predict_with_jacobian(
-        &self,
-        t: &Track,
-        pose: &TiePose,
-        y: Vector2<f64>,
-    ) -> Option<(Vector2<f64>, Matrix2<f64>)> {
-        let centre = self.predict(t, pose, y)?;
-        let dx =
-            self.predict(t, pose, y + Vector2::x())? - self.predict(t, pose, y - Vector2::x())?;
-        let dy =
-            self.predict(t, pose, y + Vector2::y())? - self.predict(t, pose, y - Vector2::y())?;
-        Some((centre, Matrix2::from_columns(&[dx * 0.5, dy * 0.5])))
-    }
-
-    /// [`Self::predict_with_jacobian`] and the warp's second derivatives there.
-    fn predict_with_curvature(
-        &self,
-        t: &Track,
-        pose: &TiePose,
-        y: Vector2<f64>,
-    ) -> Option<LocalWarp> {
+    /// The plane's warp from the track's first keyframe pixel `y` to the current keyframe (tracking pixels):
+    /// the predicted point, the Jacobian and the second derivatives there (central differences of ±1 px).
+    fn local_warp(&self, t: &Track, pose: &TiePose, y: Vector2<f64>) -> Option<LocalWarp> {
         let p = |d: Vector2<f64>| self.predict(t, pose, y + d);
         let (x1, y1) = (Vector2::x(), Vector2::y());
         let centre = p(Vector2::zeros())?;
@@ -437,7 +417,8 @@ impl TieTracker {
         let mut votes: Vec<Vector2<f64>> = Vec::new();
         let mut buf = vec![0f32; (side * side) as usize];
         for t in tracks {
-            let Some((centre, jac)) = self.predict_with_jacobian(t, pose, t.p0 + t.offset) else {
+            let Some(LocalWarp { centre, jac, .. }) = self.local_warp(t, pose, t.p0 + t.offset)
+            else {
                 continue;
             };
             let c = (centre - Vector2::repeat(0.5)) / 2.0;
@@ -510,7 +491,7 @@ impl TieTracker {
         shift: Vector2<f64>,
     ) -> Option<(Vector2<f64>, Vector2<f64>)> {
         let r = (self.cfg.window_px / 2) as i64;
-        let (_, jac0) = self.predict_with_jacobian(t, pose, t.p0 + t.offset)?;
+        let jac0 = self.local_warp(t, pose, t.p0 + t.offset)?.jac;
         let start = t.offset + jac0.try_inverse()? * shift;
         let mut offset = start;
         let mut residual = f32::INFINITY;
@@ -520,7 +501,7 @@ impl TieTracker {
             let img = images[level];
             for _ in 0..20 {
                 let y = t.p0 + offset;
-                let LocalWarp { centre, jac, curv } = self.predict_with_curvature(t, pose, y)?;
+                let LocalWarp { centre, jac, curv } = self.local_warp(t, pose, y)?;
                 // The level's pixel of a tracking pixel p: (p − (k − 1)/2) / k.
                 let c = (centre - Vector2::repeat(0.5 * (k - 1.0))) / k;
                 // The warp to second order: the plane's homography bends the patch (its magnification
