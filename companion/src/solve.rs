@@ -382,7 +382,10 @@ pub struct SolveStats {
 /// The strict gate of a tie-point observation after the first adjustment, in its σ (`sigma_tie_px`): the
 /// spacers' pixel gate (`max_reprojection_px`, 8 px) lets through the onboard's mismatched features (30 % of
 /// the tracks of a paper survey are over 1 px RMS against the true poses), and a few px of those bias every
-/// attitude.
+/// attitude. A track with one observation beyond it is dropped whole: the mismatched tracks of the onboard
+/// tracker slide steadily along the image (on rendered paper frames with the true poses, 134 of 350 tracks
+/// have an observation over 1 px off, typically drifting several px from end to end:
+/// `firmware/examples/ties_on_frames.rs`, session 27).
 pub const TIE_GATE_SIGMAS: f64 = 3.0;
 
 /// A tie track as the adjustment starts it: its kept observations (frame index, pixel) and its triangulated
@@ -1165,23 +1168,35 @@ fn solve_round(
     let first = solve(&model, &mut state, &observations, &loose_opts)?;
     log_adjustment("loose", &first, observations.len());
     // Drop observations beyond the strict gate, then adjust again with covariances.
+    let residual_norm = |o: &Observation| {
+        model
+            .residual(
+                o,
+                &state.cameras[o.camera],
+                &state.global,
+                &state.points[o.point],
+            )
+            .map(|r| r.norm())
+    };
+    // A tie track with any observation beyond the strict gate goes whole: a mismatched track slides steadily
+    // along the image, so the observations of it that the gate would keep are off by up to its width too
+    // (`TIE_GATE_SIGMAS`; test `a_sliding_tie_track_is_dropped_whole`).
+    let mut tie_off = vec![false; state.points.len()];
+    for o in observations.iter().filter(|o| o.point >= first_tie) {
+        if !residual_norm(o).is_some_and(|r| r <= TIE_GATE_SIGMAS) {
+            tie_off[o.point] = true;
+        }
+    }
     let keep: Vec<bool> = observations
         .iter()
         .map(|o| {
-            model
-                .residual(
-                    o,
-                    &state.cameras[o.camera],
-                    &state.global,
-                    &state.points[o.point],
-                )
-                .is_some_and(|r| {
-                    if o.point >= first_tie {
-                        r.norm() <= TIE_GATE_SIGMAS
-                    } else {
-                        r.norm() * cfg.sigma_centroid_px <= cfg.max_reprojection_px
-                    }
-                })
+            residual_norm(o).is_some_and(|r| {
+                if o.point >= first_tie {
+                    r <= TIE_GATE_SIGMAS && !tie_off[o.point]
+                } else {
+                    r * cfg.sigma_centroid_px <= cfg.max_reprojection_px
+                }
+            })
         })
         .collect();
     let mut per_point = vec![0usize; state.points.len()];

@@ -882,6 +882,78 @@ fn tilt_rms_mrad(sol: &SurveySolution, scene: &geometry_scene::Scene) -> f64 {
     (tilts.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / tilts.len() as f64).sqrt() * 1e3
 }
 
+/// A mismatched tie track slides along the image (on rendered paper frames with the true poses the onboard
+/// tracker's bad tracks drift several px from end to end, `firmware/examples/ties_on_frames.rs`). The strict gate drops such a track whole: keeping the observations
+/// of its middle that pass the gate would keep up to the gate's width of slide in the attitudes. Scene as
+/// `tie_points_hold_a_wandering_tilt`; every fifth track slid ±5 px across its own image motion.
+#[test]
+fn a_sliding_tie_track_is_dropped_whole() {
+    let p = SceneParams {
+        passes_m: vec![1.5, -1.5],
+        attitude_bias_wander_rad: Vector3::repeat(0.05f64.to_radians()),
+        attitude_bias_wander_period_s: 240.0,
+        ..forward_oblique_pass()
+    };
+    let mut scene = forward_oblique_scene(&p);
+    let cfg = SolveConfig {
+        attitude_bias_knot_s: 30.0,
+        sigma_attitude_bias_deg: 0.05,
+        attitude_bias_tau_s: 120.0,
+        ..survey_solve().to_config()
+    };
+    geometry_scene::add_tie_tracks(&mut scene, 8, 6, 0.5, p.seed);
+    let clean = solve_survey(&scene.input, &cfg).unwrap();
+    let mut slid = scene.input.clone();
+    let (mut n_slid, mut n_slid_obs) = (0usize, 0usize);
+    for t in slid.tie_tracks.iter_mut().step_by(5) {
+        let n = t.observations.len();
+        if n < 5 {
+            continue;
+        }
+        let along = (t.observations[n - 1].1 - t.observations[0].1).normalize();
+        let across = Vector2::new(-along.y, along.x);
+        for (i, (_, px)) in t.observations.iter_mut().enumerate() {
+            *px += across * (10.0 * i as f64 / (n - 1) as f64 - 5.0);
+        }
+        n_slid += 1;
+        n_slid_obs += n;
+    }
+    let with = solve_survey(&slid, &cfg).unwrap();
+    let (tilt_clean, tilt_slid) = (tilt_rms_mrad(&clean, &scene), tilt_rms_mrad(&with, &scene));
+    println!(
+        "{n_slid} of {} tracks slid ({n_slid_obs} observations): kept tracks {} → {}, observations {} → {}; \
+         tilt RMS {tilt_clean:.3} → {tilt_slid:.3} mrad",
+        scene.input.tie_tracks.len(),
+        clean.stats.n_tie_tracks,
+        with.stats.n_tie_tracks,
+        clean.stats.n_tie_observations,
+        with.stats.n_tie_observations,
+    );
+    assert!(n_slid >= 20, "{n_slid}");
+    // The clean solve keeps all but a few tracks (noise beyond the gate); the slid ones go, every
+    // observation of them, and hardly any other.
+    let lost_clean = scene.input.tie_tracks.len() - clean.stats.n_tie_tracks;
+    assert!(
+        lost_clean * 100 < scene.input.tie_tracks.len(),
+        "{lost_clean}"
+    );
+    assert!(
+        with.stats.n_tie_tracks <= clean.stats.n_tie_tracks - n_slid + lost_clean
+            && with.stats.n_tie_tracks + lost_clean + n_slid >= clean.stats.n_tie_tracks,
+        "{} of {} kept",
+        with.stats.n_tie_tracks,
+        clean.stats.n_tie_tracks
+    );
+    assert!(
+        with.stats.n_tie_observations + n_slid_obs
+            <= clean.stats.n_tie_observations + 6 * lost_clean
+    );
+    assert!(
+        tilt_slid < 1.1 * tilt_clean,
+        "tilt {tilt_slid} vs {tilt_clean}"
+    );
+}
+
 /// Tie points (`SurveyInput::tie_tracks`: ground features the onboard tracks over keyframes) hold the tilt
 /// that a slowly wandering IMU bias leaves in every keyframe and the spacers cannot see (docs/accuracy.md,
 /// sessions 22–24): the paper geometry (out and back 1.5 m beside the line, 35° down), the paper IMU (0.02°
