@@ -30,9 +30,13 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
 
     python training/survey_diagnostics.py ties target/survey/paper /tmp/r4k
         the stored tie tracks whose keyframes were all rendered (render a range of consecutive frames:
-        `--first F --count N`) against the true poses: per window of consecutive rendered frames, the tilt
-        (a turn of every camera about its x axis) that the tracks alone prefer and its 1σ, from their χ² with
-        each track re-triangulated (a biased tracker shows here as a tilt)
+        `--first F --count N`) against the true poses: per window of consecutive rendered frames, how many
+        tracks stay within 1 px of their triangulation all along, their residual RMS, and the tilt (a turn of
+        every camera about its x axis) that those tracks alone prefer and its 1σ, from their χ² with each track
+        re-triangulated (a biased tracker shows here as a tilt)
+    python training/survey_diagnostics.py ties TRACKS.csv /tmp/r4k CAMERA.json
+        the same for the tracks of `firmware/examples/ties_on_frames.rs` (the onboard tracker run on the
+        rendered frames with their true poses; `CAMERA.json`: the camera of the survey's session header)
 
 `poses`, `spacers`, `ties` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
@@ -374,13 +378,46 @@ def _tie_tracks(db, max_gap: int = 8) -> list[list[tuple[int, float, float]]]:
     return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
 
 
-def ties(out_dir: str, render_dir: Path, sigma_px: float = 0.55) -> None:
+def _csv_tracks(path: Path, max_gap: int = 1) -> list[list[tuple[int, float, float]]]:
+    """Tracks of a `track,frame,capture_time_us,u_px,v_px` CSV (`ties_on_frames`), split where a track id
+    skips more than `max_gap` frames (ids are reused), as `_tie_tracks`."""
+    by_id: dict[int, list] = {}
+    with open(path) as f:
+        next(f)
+        for line in f:
+            tid, frame, t, u, v = line.split(",")
+            by_id.setdefault(int(tid), []).append((int(frame), int(t), float(u), float(v)))
+    tracks = []
+    for obs in by_id.values():
+        obs.sort()
+        cur = [obs[0]]
+        for a in obs[1:]:
+            if a[0] - cur[-1][0] > max_gap:
+                tracks.append(cur)
+                cur = []
+            cur.append(a)
+        tracks.append(cur)
+    return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
+
+
+def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_px: float = 0.55,
+         gate_px: float = 1.0) -> None:
+    """`source`: a survey's output folder (its stored `Ties` packets and camera) or a CSV of
+    `firmware/examples/ties_on_frames.rs` (then `camera_json`). The tracks scored are fixed once, with the
+    true poses untouched: every observation within `gate_px` of its track's triangulation (a mismatched track
+    slides along the image, so its residuals are large all along it). Selecting them again at each trial tilt
+    (session 26) let 1–3 px tracks in and out of the set and bent the χ² curve: on paper seed 4, +21 ± 8 mdeg
+    with the 3-px per-trial gate, +13 ± 9 with the fixed 1-px set (session 27)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import tie_tracks as tt
 
-    d = Path(out_dir)
-    db = sqlite3.connect(f"file:{d / 'ground.db'}?mode=ro", uri=True)
-    cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+    if camera_json is not None:
+        cam = json.loads(Path(camera_json).read_text())
+        tracks = _csv_tracks(Path(source))
+    else:
+        db = sqlite3.connect(f"file:{Path(source) / 'ground.db'}?mode=ro", uri=True)
+        cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+        tracks = _tie_tracks(db)
     true = {fr["capture_time_us"]: (fr["frame"], np.array(fr["camera_centre_enu"]),
                                     quat_matrix(*fr["world_from_camera_wxyz"])) for fr in frames(render_dir)}
     # Windows of consecutive rendered frames.
@@ -390,37 +427,38 @@ def ties(out_dir: str, render_dir: Path, sigma_px: float = 0.55) -> None:
             windows.append([])
         windows[-1].append(t)
         last = frame
-    tracks = _tie_tracks(db)
 
-    def chi2(times: set, tilt_mdeg: float) -> float:
+    def residuals(tr, tilt_mdeg: float):
         a = np.radians(tilt_mdeg / 1000)
         turn = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-        total = 0.0
-        for tr in tracks:
-            if not all(t in times for t, _, _ in tr):
-                continue
-            cs = [true[t][1] for t, _, _ in tr]
-            rs = [true[t][2] @ turn for t, _, _ in tr]
-            obs = np.array([[[u, v] for _, u, v in tr]])
-            with np.errstate(all="ignore"):
-                try:
-                    res = tt.residuals(cam, cs, rs, obs, tt.triangulate(cam, cs, rs, obs))[0]
-                except np.linalg.LinAlgError:
-                    continue
-            if np.all(np.isfinite(res)) and np.abs(res).max() <= 3:
-                total += float((res ** 2).sum()) / sigma_px ** 2
-        return total
+        cs = [true[t][1] for t, _, _ in tr]
+        rs = [true[t][2] @ turn for t, _, _ in tr]
+        obs = np.array([[[u, v] for _, u, v in tr]])
+        with np.errstate(all="ignore"):
+            try:
+                res = tt.residuals(cam, cs, rs, obs, tt.triangulate(cam, cs, rs, obs))[0]
+            except np.linalg.LinAlgError:
+                return None
+        return res if np.all(np.isfinite(res)) else None
 
-    print(f"tie tracks vs the true poses, χ² at {sigma_px} px per coordinate; tilt = every camera turned about x")
+    print(f"tie tracks vs the true poses, χ² at {sigma_px} px per coordinate, tracks with every observation "
+          f"within {gate_px} px at the true poses; tilt = every camera turned about x")
     for w in windows:
         times = set(w)
-        n = sum(all(t in times for t, _, _ in tr) for tr in tracks)
-        if n < 20:
+        inside = [tr for tr in tracks if all(t in times for t, _, _ in tr)]
+        at_truth = [(tr, residuals(tr, 0.0)) for tr in inside]
+        kept = [tr for tr, r in at_truth if r is not None and np.abs(r).max() <= gate_px]
+        if len(kept) < 20:
             continue
+        res = np.concatenate([r.reshape(-1) for tr, r in at_truth if r is not None and np.abs(r).max() <= gate_px])
         trial = np.arange(-90.0, 91.0, 15.0)
-        c2, c1, _ = np.polyfit(trial, [chi2(times, m) for m in trial], 2)
+        chi2 = [sum(float((r ** 2).sum()) for r in (residuals(tr, m) for tr in kept) if r is not None)
+                / sigma_px ** 2 for m in trial]
+        c2, c1, _ = np.polyfit(trial, chi2, 2)
         f0, f1 = true[w[0]][0], true[w[-1]][0]
-        print(f"frames {f0}–{f1}: {n} tracks, preferred tilt {-c1 / (2 * c2):+.1f} ± {1 / np.sqrt(c2):.1f} mdeg")
+        print(f"frames {f0}–{f1}: {len(kept)} of {len(inside)} tracks within the gate (RMS {np.sqrt((res ** 2).mean()):.3f} "
+              f"px, median |r| {np.median(np.abs(res)):.3f} px), preferred tilt {-c1 / (2 * c2):+.1f} ± "
+              f"{1 / np.sqrt(c2):.1f} mdeg")
 
 
 if __name__ == "__main__":
@@ -428,6 +466,8 @@ if __name__ == "__main__":
         {"spacers": spacers, "curves": curves}[sys.argv[1]](sys.argv[2])
     elif len(sys.argv) == 4 and sys.argv[1] == "curves":
         curves(sys.argv[2], Path(sys.argv[3]))
+    elif len(sys.argv) == 5 and sys.argv[1] == "ties":
+        ties(sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4]))
     elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties"):
         {"poses": poses, "centroids": centroids, "ties": ties}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
     else:
