@@ -38,6 +38,9 @@ struct Args {
     /// Largest RMS patch difference of a match, grey levels (`[ties] max_residual`).
     #[arg(long, default_value_t = TieConfig::default().max_residual)]
     max_residual: f32,
+    /// Least isotropy of a new track's patch (`TieConfig::min_isotropy`).
+    #[arg(long, default_value_t = TieConfig::default().min_isotropy)]
+    min_isotropy: f64,
     /// A track keeps this many full-frame pixels away from any conductor or spacer pixel of the mask (the
     /// onboard pipeline's keep-out: 3 cells of the stride-2 segmentation).
     #[arg(long, default_value_t = 6)]
@@ -51,6 +54,7 @@ fn main() -> Result<()> {
         max_tracks: args.max_tracks,
         corner_quality: args.corner_quality,
         max_residual: args.max_residual,
+        min_isotropy: args.min_isotropy,
         ..TieConfig::default()
     };
     let render = args.render;

@@ -43,6 +43,13 @@ pub struct TieConfig {
     pub corner_quality: f32,
     /// A match is kept when the RMS of its zero-mean patch difference is at most this, grey levels (0–255).
     pub max_residual: f32,
+    /// A track starts only where its patch constrains the match in every direction, at both levels: the
+    /// smaller eigenvalue of the patch's gradient structure tensor at least this share of the larger. Along
+    /// an edge or a row of stripes Lucas–Kanade stays where the plane's prediction puts it, so the track
+    /// slides with the prediction's error (the ground relief against the plane). Session 27, rendered paper
+    /// frames with the true poses (`examples/ties_on_frames.rs`): with no such test 216 of 350 tracks stayed
+    /// within 1 px of their triangulation; with 0.3, 538 of 702 (RMS 0.18 → 0.12 px).
+    pub min_isotropy: f64,
 }
 
 impl Default for TieConfig {
@@ -56,6 +63,7 @@ impl Default for TieConfig {
             min_spacing_px: 15.0,
             corner_quality: 0.005,
             max_residual: 12.0,
+            min_isotropy: 0.3,
         }
     }
 }
@@ -566,6 +574,9 @@ impl TieTracker {
                 h += g * g.transpose();
             }
         }
+        if isotropy(&h) < self.cfg.min_isotropy {
+            return None;
+        }
         let mean = values.iter().sum::<f32>() / values.len() as f32;
         values.iter_mut().for_each(|v| *v -= mean);
         Some(Template {
@@ -652,6 +663,18 @@ impl TieTracker {
     }
 }
 
+/// The smaller over the larger eigenvalue of a 2 × 2 structure tensor (1 for a corner that constrains every
+/// direction alike, 0 for a straight edge or a flat patch).
+fn isotropy(h: &Matrix2<f64>) -> f64 {
+    let (half_trace, det) = (0.5 * (h[(0, 0)] + h[(1, 1)]), h.determinant());
+    let d = (half_trace * half_trace - det).max(0.0).sqrt();
+    if half_trace + d > 0.0 {
+        ((half_trace - d) / (half_trace + d)).max(0.0)
+    } else {
+        0.0
+    }
+}
+
 /// Synthetic ground for tests and benchmarks of the tracker: a flat textured plane z = 0 and a camera
 /// flying over it. Not an accuracy source for the survey (that is the sim renderer).
 pub mod synth {
@@ -678,7 +701,8 @@ pub mod synth {
                 let g = 128.0
                     + 50.0 * (p.x * 1.3).sin() * (p.y * 0.9).cos()
                     + 40.0 * (p.x * 0.37 + p.y * 0.61).sin()
-                    + 30.0 * ((p.x - 2.0 * p.y) * 2.1).sin();
+                    + 30.0 * ((p.x - 2.0 * p.y) * 2.1).sin()
+                    + 30.0 * ((2.0 * p.x + p.y) * 1.7).sin();
                 let o = 3 * (v * w + u) as usize;
                 data[o..o + 3].fill(g.clamp(0.0, 255.0) as u8);
             }
@@ -785,6 +809,52 @@ mod tests {
             ..TieConfig::default()
         };
         TieTracker::new(cfg, camera)
+    }
+
+    /// A patch of stripes (an edge repeated) constrains the match across them only: no track starts on it; a
+    /// corner of two such patches does start one.
+    #[test]
+    fn tracks_start_on_corners_not_on_edges() {
+        let (w, h) = (96usize, 96usize);
+        let image = |f: &dyn Fn(f32, f32) -> f32| Gray {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| f((i % w) as f32, (i / w) as f32))
+                .collect(),
+        };
+        let stripes = image(&|x, y| 128.0 + 60.0 * (0.7 * (x + 0.6 * y)).sin());
+        let grid = image(&|x, y| 128.0 + 40.0 * (0.7 * x).sin() + 40.0 * (0.5 * y).sin());
+        let tracker = TieTracker::new(TieConfig::default(), small_camera());
+        let c = Vector2::new(48.0, 48.0);
+        let (mut hs, mut hg) = (Matrix2::zeros(), Matrix2::zeros());
+        for (img, hm) in [(&stripes, &mut hs), (&grid, &mut hg)] {
+            for dy in -10..=10 {
+                for dx in -10..=10 {
+                    let (x, y) = (c.x + f64::from(dx), c.y + f64::from(dy));
+                    let gx =
+                        0.5 * (img.sample(x + 1.0, y).unwrap() - img.sample(x - 1.0, y).unwrap());
+                    let gy =
+                        0.5 * (img.sample(x, y + 1.0).unwrap() - img.sample(x, y - 1.0).unwrap());
+                    let g = Vector2::new(f64::from(gx), f64::from(gy));
+                    *hm += g * g.transpose();
+                }
+            }
+        }
+        assert!(isotropy(&hs) < 0.01, "{}", isotropy(&hs));
+        assert!(isotropy(&hg) > 0.3, "{}", isotropy(&hg));
+        assert!(tracker.template(&stripes, c, 0).is_none());
+        assert!(tracker.template(&grid, c, 0).is_some());
+        let lenient = TieTracker::new(
+            TieConfig {
+                min_isotropy: 0.0,
+                ..TieConfig::default()
+            },
+            small_camera(),
+        );
+        assert!(lenient.template(&stripes, c, 0).is_some());
+        assert_eq!(isotropy(&Matrix2::zeros()), 0.0);
+        assert!((isotropy(&Matrix2::identity()) - 1.0).abs() < 1e-12);
     }
 
     #[test]
