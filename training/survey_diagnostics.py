@@ -351,6 +351,22 @@ def curves(out_dir: str, render_dir: Path | None = None, gate_px: float = 3.0) -
         for lo, hi in [(0, 30), (30, 45), (45, 70), (70, 1000)] for m in [(b[:, 3] >= lo) & (b[:, 3] < hi)] if m.any()))
 
 
+def _split_tracks(by_id: dict, max_gap: int) -> list[list[tuple[int, float, float]]]:
+    """Per track id its (frame, capture time µs, u, v) → tracks of (time, u, v) in frame order, split where the
+    id comes back more than `max_gap` frames later (ids are reused); tracks of three or more observations."""
+    tracks = []
+    for obs in by_id.values():
+        obs.sort()
+        cur = [obs[0]]
+        for a in obs[1:]:
+            if a[0] - cur[-1][0] > max_gap:
+                tracks.append(cur)
+                cur = []
+            cur.append(a)
+        tracks.append(cur)
+    return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
+
+
 def _tie_tracks(db, max_gap: int = 8) -> list[list[tuple[int, float, float]]]:
     """The stored `Ties` packets as tracks: per track id, its (capture time µs, u, v) in keyframe order, split
     where a track id reappears more than `max_gap` keyframes later (ids are reused)."""
@@ -365,39 +381,18 @@ def _tie_tracks(db, max_gap: int = 8) -> list[list[tuple[int, float, float]]]:
             track = int.from_bytes(o[0:2], "little")
             u, v = int.from_bytes(o[2:4], "little") / 16, int.from_bytes(o[4:6], "little") / 16
             by_id.setdefault(track, []).append((frame, time_of[frame], u, v))
-    tracks = []
-    for obs in by_id.values():
-        obs.sort()
-        cur = [obs[0]]
-        for a in obs[1:]:
-            if a[0] - cur[-1][0] > max_gap:
-                tracks.append(cur)
-                cur = []
-            cur.append(a)
-        tracks.append(cur)
-    return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
+    return _split_tracks(by_id, max_gap)
 
 
 def _csv_tracks(path: Path, max_gap: int = 1) -> list[list[tuple[int, float, float]]]:
-    """Tracks of a `track,frame,capture_time_us,u_px,v_px` CSV (`ties_on_frames`), split where a track id
-    skips more than `max_gap` frames (ids are reused), as `_tie_tracks`."""
+    """Tracks of a `track,frame,capture_time_us,u_px,v_px` CSV (`ties_on_frames`), as `_tie_tracks`."""
     by_id: dict[int, list] = {}
     with open(path) as f:
         next(f)
         for line in f:
             tid, frame, t, u, v = line.split(",")
             by_id.setdefault(int(tid), []).append((int(frame), int(t), float(u), float(v)))
-    tracks = []
-    for obs in by_id.values():
-        obs.sort()
-        cur = [obs[0]]
-        for a in obs[1:]:
-            if a[0] - cur[-1][0] > max_gap:
-                tracks.append(cur)
-                cur = []
-            cur.append(a)
-        tracks.append(cur)
-    return [[(t, u, v) for _, t, u, v in tr] for tr in tracks if len(tr) >= 3]
+    return _split_tracks(by_id, max_gap)
 
 
 def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_px: float = 0.55,

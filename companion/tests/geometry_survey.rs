@@ -882,12 +882,9 @@ fn tilt_rms_mrad(sol: &SurveySolution, scene: &geometry_scene::Scene) -> f64 {
     (tilts.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / tilts.len() as f64).sqrt() * 1e3
 }
 
-/// A mismatched tie track slides along the image (on rendered paper frames with the true poses the onboard
-/// tracker's bad tracks drift several px from end to end, `firmware/examples/ties_on_frames.rs`). The strict gate drops such a track whole: keeping the observations
-/// of its middle that pass the gate would keep up to the gate's width of slide in the attitudes. Scene as
-/// `tie_points_hold_a_wandering_tilt`; every fifth track slid ±5 px across its own image motion.
-#[test]
-fn a_sliding_tie_track_is_dropped_whole() {
+/// The tie-point tests' scene: the paper geometry (out and back 1.5 m beside the line, 35° down), the paper
+/// IMU (0.02° white, a 0.05° bias wandering over 240 s), the survey's bias knots 30 s apart.
+fn wandering_tilt_scene() -> (SceneParams, geometry_scene::Scene, SolveConfig) {
     let p = SceneParams {
         passes_m: vec![1.5, -1.5],
         attitude_bias_wander_rad: Vector3::repeat(0.05f64.to_radians()),
@@ -901,6 +898,16 @@ fn a_sliding_tie_track_is_dropped_whole() {
         attitude_bias_tau_s: 120.0,
         ..survey_solve().to_config()
     };
+    (p, scene, cfg)
+}
+
+/// A mismatched tie track slides along the image (on rendered paper frames with the true poses the onboard
+/// tracker's bad tracks drifted several px from end to end, `firmware/examples/ties_on_frames.rs`). The strict
+/// gate drops such a track whole: keeping the observations of its middle that pass the gate would keep up to
+/// the gate's width of slide in the attitudes. Every fifth track slid ±5 px across its own image motion.
+#[test]
+fn a_sliding_tie_track_is_dropped_whole() {
+    let (p, mut scene, cfg) = wandering_tilt_scene();
     geometry_scene::add_tie_tracks(&mut scene, 8, 6, 0.5, p.seed);
     let clean = solve_survey(&scene.input, &cfg).unwrap();
     let mut slid = scene.input.clone();
@@ -961,19 +968,7 @@ fn a_sliding_tie_track_is_dropped_whole() {
 /// 0.5 px, tracked over up to six keyframes. Wrong tie tracks are clear errors.
 #[test]
 fn tie_points_hold_a_wandering_tilt() {
-    let p = SceneParams {
-        passes_m: vec![1.5, -1.5],
-        attitude_bias_wander_rad: Vector3::repeat(0.05f64.to_radians()),
-        attitude_bias_wander_period_s: 240.0,
-        ..forward_oblique_pass()
-    };
-    let mut scene = forward_oblique_scene(&p);
-    let cfg = SolveConfig {
-        attitude_bias_knot_s: 30.0,
-        sigma_attitude_bias_deg: 0.05,
-        attitude_bias_tau_s: 120.0,
-        ..survey_solve().to_config()
-    };
+    let (p, mut scene, cfg) = wandering_tilt_scene();
     let without = solve_survey(&scene.input, &cfg).unwrap();
     geometry_scene::add_tie_tracks(&mut scene, 8, 6, 0.5, p.seed);
     let n_obs: usize = scene

@@ -3,15 +3,16 @@
 //! a ground point ties their attitudes to their RTK camera centres, which holds the tilt a slowly varying IMU
 //! bias leaves in every keyframe (docs/accuracy.md, sessions 22–24).
 //!
-//! The tracker works on a grey image of at most [`TRACKING_WIDTH_PX`] columns (a 4K frame averaged 2 × 2) and
-//! its 2 × 2 average. New features are Shi–Tomasi corners, spread one per grid cell. A feature is matched
-//! against its *first* keyframe's patch, never frame to frame (no drift), through the warp the ground plane
-//! predicts from the two reported poses (`ground_below_m` under the camera): for each track, the mapping of
-//! the template's centre and its local Jacobian are computed exactly through the camera model, and a
-//! translation-only inverse-compositional Lucas–Kanade on zero-mean patches, coarse to fine, finds the offset
-//! the plane's error and the pose errors leave. A plain frame-to-frame tracker drifts by 0.1 px a keyframe in
-//! the common direction of the features' motion, which the adjustment takes for attitude; this one measured
-//! 0.12 px median error against the true poses on rendered paper-survey keyframes (session 24).
+//! The tracker works on a grey image of at most [`TRACKING_WIDTH_PX`] columns (a 4K frame averaged 2 × 2) and its 2
+//! × 2 average. New features are Shi–Tomasi corners, spread one per grid cell, kept where the patch constrains the
+//! match both ways (`TieConfig::min_isotropy`: along an edge the match slides). A feature is matched against its
+//! *first* keyframe's patch, never frame to frame (no drift), through the warp the ground plane predicts from the
+//! two reported poses (`ground_below_m` under the camera): for each track, the mapping of the template's centre and
+//! its local Jacobian are computed exactly through the camera model, and a translation-only inverse-compositional
+//! Lucas–Kanade on zero-mean patches, coarse to fine, finds the offset the plane's error and the pose errors leave.
+//! A plain frame-to-frame tracker drifts by 0.1 px a keyframe in the common direction of the features' motion,
+//! which the adjustment takes for attitude; this one measured 0.12 px median error against the true poses on
+//! rendered paper-survey keyframes (session 24).
 
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
