@@ -3,16 +3,16 @@
 //! a ground point ties their attitudes to their RTK camera centres, which holds the tilt a slowly varying IMU
 //! bias leaves in every keyframe (docs/accuracy.md, sessions 22–24).
 //!
-//! The tracker works on a grey image of at most [`TRACKING_WIDTH_PX`] columns (a 4K frame averaged 2 × 2) and its 2
-//! × 2 average. New features are Shi–Tomasi corners, spread one per grid cell, kept where the patch constrains the
-//! match both ways (`TieConfig::min_isotropy`: along an edge the match slides). A feature is matched against its
-//! *first* keyframe's patch, never frame to frame (no drift), through the warp the ground plane predicts from the
-//! two reported poses (`ground_below_m` under the camera): for each track, the mapping of the template's centre and
-//! its local Jacobian are computed exactly through the camera model, and a translation-only inverse-compositional
-//! Lucas–Kanade on zero-mean patches, coarse to fine, finds the offset the plane's error and the pose errors leave.
-//! A plain frame-to-frame tracker drifts by 0.1 px a keyframe in the common direction of the features' motion,
-//! which the adjustment takes for attitude; this one measured 0.12 px median error against the true poses on
-//! rendered paper-survey keyframes (session 24).
+//! The tracker works on a grey image of at most [`TRACKING_WIDTH_PX`] columns (a 4K frame averaged 2×2) and its
+//! 2×2 average. New features are Shi–Tomasi corners, spread one per grid cell (with `TieConfig::min_isotropy`,
+//! only where the patch constrains the match both ways: along an edge the match slides). A feature is matched
+//! against its *first* keyframe's patch, never frame to frame (no drift), through the warp the ground plane
+//! predicts from the two reported poses (`ground_below_m` under the camera): for each track, the mapping of the
+//! template's centre and its local Jacobian are computed exactly through the camera model, and a translation-only
+//! inverse-compositional Lucas–Kanade on zero-mean patches, coarse to fine, finds the offset the plane's error
+//! and the pose errors leave. A plain frame-to-frame tracker drifts by 0.1 px a keyframe in the common direction
+//! of the features' motion, which the adjustment takes for attitude; this one measured 0.12 px median error
+//! against the true poses on rendered paper-survey keyframes (session 24).
 
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 use sagscope_protocol::camera::CameraModel;
@@ -45,11 +45,14 @@ pub struct TieConfig {
     /// A match is kept when the RMS of its zero-mean patch difference is at most this, grey levels (0–255).
     pub max_residual: f32,
     /// A track starts only where its patch constrains the match in every direction, at both levels: the
-    /// smaller eigenvalue of the patch's gradient structure tensor at least this share of the larger. Along
-    /// an edge or a row of stripes Lucas–Kanade stays where the plane's prediction puts it, so the track
-    /// slides with the prediction's error (the ground relief against the plane). Session 27, rendered paper
-    /// frames with the true poses (`examples/ties_on_frames.rs`): with no such test 216 of 350 tracks stayed
-    /// within 1 px of their triangulation; with 0.3, 538 of 702 (RMS 0.18 → 0.12 px).
+    /// smaller eigenvalue of the patch's gradient structure tensor at least this share of the larger (0: any
+    /// corner, the default). Along an edge or a row of stripes Lucas–Kanade stays where the plane's
+    /// prediction puts it, so the track slides with the prediction's error. Session 27, rendered paper frames
+    /// with the true poses (`examples/ties_on_frames.rs`, 40 tracks): 66 of 96 tracks within 1 px of their
+    /// triangulation all along at 0, 325 of 463 at 0.3 (RMS 0.13 → 0.12 px). Off by default: flown at 0.3 the
+    /// onboard keeps 24–35 tie observations a keyframe instead of 42 (13 on harsh seed 2's span 3), and the
+    /// surveys came out mixed (harsh seeds 1 / 4 1.05 → 0.14 %, 0.56 → 0.44 %; harsh seed 2 0.61 → 1.54 %,
+    /// paper seed 4 0.78 → 0.87 %; `docs/accuracy.md`, session 27).
     pub min_isotropy: f64,
 }
 
@@ -64,7 +67,7 @@ impl Default for TieConfig {
             min_spacing_px: 15.0,
             corner_quality: 0.005,
             max_residual: 12.0,
-            min_isotropy: 0.3,
+            min_isotropy: 0.0,
         }
     }
 }
@@ -702,8 +705,7 @@ pub mod synth {
                 let g = 128.0
                     + 50.0 * (p.x * 1.3).sin() * (p.y * 0.9).cos()
                     + 40.0 * (p.x * 0.37 + p.y * 0.61).sin()
-                    + 30.0 * ((p.x - 2.0 * p.y) * 2.1).sin()
-                    + 30.0 * ((2.0 * p.x + p.y) * 1.7).sin();
+                    + 30.0 * ((p.x - 2.0 * p.y) * 2.1).sin();
                 let o = 3 * (v * w + u) as usize;
                 data[o..o + 3].fill(g.clamp(0.0, 255.0) as u8);
             }
@@ -826,7 +828,13 @@ mod tests {
         };
         let stripes = image(&|x, y| 128.0 + 60.0 * (0.7 * (x + 0.6 * y)).sin());
         let grid = image(&|x, y| 128.0 + 40.0 * (0.7 * x).sin() + 40.0 * (0.5 * y).sin());
-        let tracker = TieTracker::new(TieConfig::default(), small_camera());
+        let tracker = TieTracker::new(
+            TieConfig {
+                min_isotropy: 0.3,
+                ..TieConfig::default()
+            },
+            small_camera(),
+        );
         let c = Vector2::new(48.0, 48.0);
         let (mut hs, mut hg) = (Matrix2::zeros(), Matrix2::zeros());
         for (img, hm) in [(&stripes, &mut hs), (&grid, &mut hg)] {
