@@ -2,11 +2,13 @@
 truth's class area fractions per output cell (log(fraction + 1e-3)), decoded as `sagseg.evaluate` decodes
 the shipped net's. The gap between these numbers and the issue's targets is the decoding's, not the net's.
 
-    python training/decode_caps.py TEST.npz [--stride 2|1] [--decoding onboard|merge-all|link] [--model M.onnx]
+    python training/decode_caps.py TEST.npz [--stride 2|1] [--decoding onboard|merge-all|link|oracle] [--model M.onnx]
 
 `--decoding`: `onboard` (as shipped: 8-connected spacer components, fragments merged where the symmetry
 confirms the centre); `merge-all` (the size-aware merge groups become one detection unconditionally);
-`link` (components joined through cells with P(spacer) >= 0.2, the masks unchanged). `--stride 1` scores
+`link` (components joined through cells with P(spacer) >= 0.2, the masks unchanged); `oracle` (components
+grouped by the true instance most of their pixels belong to: the best any grouping of these components can
+do, e.g. an instance-centre head). `--stride 1` scores
 the fractions at full resolution (every pixel a cell; the masks are the cells, the cell counts of the
 filter scaled to the same pixels). `--model` decodes a model's logits the same way instead of the
 ground truth's. Needs onnxruntime, pycocotools, numpy (`tests/python/requirements.txt`). Results:
@@ -62,11 +64,28 @@ def link(_classes, prob, comps, p_low=0.2):
     return groups
 
 
+def oracle(instances: np.ndarray, stride: int):
+    """A join that groups each tile's components by the true instance most of their pixels belong to (a
+    component on no spacer alone); `instances` N×H×W, the tiles in the order `ev.evaluate` decodes them."""
+    tile = iter(range(len(instances)))
+
+    def join(_classes, _prob, comps):
+        inst = instances[next(tile)]
+        groups: dict = {}
+        for k, (rr, cc) in enumerate(comps):
+            ids = np.concatenate([inst[rr * stride + a, cc * stride + b] for a in range(stride) for b in range(stride)])
+            ids = ids[ids > 0]
+            groups.setdefault(int(np.bincount(ids).argmax()) if len(ids) else -1 - k, []).append(k)
+        return list(groups.values())
+
+    return join
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("test", type=Path)
     ap.add_argument("--stride", type=int, default=2, choices=(1, 2))
-    ap.add_argument("--decoding", default="onboard", choices=("onboard", "merge-all", "link"))
+    ap.add_argument("--decoding", default="onboard", choices=("onboard", "merge-all", "link", "oracle"))
     ap.add_argument("--model", help="an ONNX model instead of the ground truth (its own stride)")
     args = ap.parse_args()
     test = load_npz(args.test)
@@ -89,7 +108,8 @@ def main() -> None:
 
         ev.detections = detections
     if args.decoding != "onboard":
-        ev.detections = with_groups(merge_all if args.decoding == "merge-all" else link)
+        joins = {"merge-all": merge_all, "link": link}
+        ev.detections = with_groups(joins.get(args.decoding) or oracle(test["instances"], stride))
     with contextlib.redirect_stdout(io.StringIO()):
         m, _ = ev.evaluate(args.model or "ground truth", test, filter_min_cells=filter_cells, masks=masks)
     src = args.model or "ground-truth fractions"

@@ -62,3 +62,19 @@ def test_the_onboard_decoding_keeps_the_pieces_apart_and_merge_all_does_not():
     assert len(merged) == 2
     big = max(merged, key=lambda d: len(d["rr"]))
     assert len(big["rr"]) == int((classes[:20] == 2).sum())
+
+
+def test_oracle_groups_by_the_true_instance():
+    """The pieces of one true spacer join, whatever the gap; the far spacer and a false component (on no
+    true spacer) stay alone."""
+    classes, prob = spacer_map()
+    classes[0:2, 0:2] = 2  # a false component on no spacer
+    instances = np.zeros((1, 64, 64), np.uint16)
+    instances[0, 20:28, 8:32] = 1  # the split spacer (pixels of both pieces)
+    instances[0, 52:56, 52:56] = 2  # the far one
+    comps = ev.components(classes == 2)
+    assert len(comps) == 4
+    groups = sorted_groups(decode_caps.oracle(instances, 2)(classes, prob, comps))
+    assert sorted(len(g) for g in groups) == [1, 1, 2]
+    pieces = [k for k, (rr, cc) in enumerate(comps) if rr.min() == 10]
+    assert sorted(pieces) in groups
