@@ -891,7 +891,7 @@ fn wandering_tilt_scene() -> (SceneParams, geometry_scene::Scene, SolveConfig) {
         attitude_bias_wander_period_s: 240.0,
         ..forward_oblique_pass()
     };
-    let mut scene = forward_oblique_scene(&p);
+    let scene = forward_oblique_scene(&p);
     let cfg = SolveConfig {
         attitude_bias_knot_s: 30.0,
         sigma_attitude_bias_deg: 0.05,
