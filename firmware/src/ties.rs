@@ -814,8 +814,8 @@ mod tests {
         TieTracker::new(cfg, camera)
     }
 
-    /// A patch of stripes (an edge repeated) constrains the match across them only: no track starts on it; a
-    /// corner of two such patches does start one.
+    /// A patch of stripes (an edge repeated) constrains the match across them only: with `min_isotropy` no
+    /// track starts on it; on a grid of two crossing sinusoids one does, and with 0 both do.
     #[test]
     fn tracks_start_on_corners_not_on_edges() {
         let (w, h) = (96usize, 96usize);

@@ -3,6 +3,7 @@ cell apart (as the renderer's clamps and arms are) and a small far spacer.
 
 * `merge_all` joins the pieces (the size-aware merge's gap, unconfirmed) and leaves the far one alone;
 * `link` joins them only through cells with P(spacer) >= 0.2;
+* `oracle` joins the components of one true instance, whatever the gap, and nothing else;
 * the ground-truth logits of that map, decoded as onboard, give the two pieces as two detections and
   merge-all one: the fragments that cap a perfect segmenter's AP50 (models/notes.md, session 23).
 
