@@ -441,11 +441,12 @@ def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_p
     for w in windows:
         times = set(w)
         inside = [tr for tr in tracks if all(t in times for t, _, _ in tr)]
-        at_truth = [(tr, residuals(tr, 0.0)) for tr in inside]
-        kept = [tr for tr, r in at_truth if r is not None and np.abs(r).max() <= gate_px]
-        if len(kept) < 20:
+        at_truth = [(tr, r) for tr in inside for r in [residuals(tr, 0.0)]
+                    if r is not None and np.abs(r).max() <= gate_px]
+        if len(at_truth) < 20:
             continue
-        res = np.concatenate([r.reshape(-1) for tr, r in at_truth if r is not None and np.abs(r).max() <= gate_px])
+        kept = [tr for tr, _ in at_truth]
+        res = np.concatenate([r.reshape(-1) for _, r in at_truth])
         trial = np.arange(-90.0, 91.0, 15.0)
         chi2 = [sum(float((r ** 2).sum()) for r in (residuals(tr, m) for tr in kept) if r is not None)
                 / sigma_px ** 2 for m in trial]

@@ -907,8 +907,9 @@ fn wandering_tilt_scene() -> (SceneParams, geometry_scene::Scene, SolveConfig) {
 /// the gate's width of slide in the attitudes. Every fifth track slid ±5 px across its own image motion.
 #[test]
 fn a_sliding_tie_track_is_dropped_whole() {
+    const TRACK_LEN: usize = 6;
     let (p, mut scene, cfg) = wandering_tilt_scene();
-    geometry_scene::add_tie_tracks(&mut scene, 8, 6, 0.5, p.seed);
+    geometry_scene::add_tie_tracks(&mut scene, 8, TRACK_LEN, 0.5, p.seed);
     let clean = solve_survey(&scene.input, &cfg).unwrap();
     let mut slid = scene.input.clone();
     let (mut n_slid, mut n_slid_obs) = (0usize, 0usize);
@@ -953,7 +954,7 @@ fn a_sliding_tie_track_is_dropped_whole() {
     );
     assert!(
         with.stats.n_tie_observations + n_slid_obs
-            <= clean.stats.n_tie_observations + 6 * lost_clean
+            <= clean.stats.n_tie_observations + TRACK_LEN * lost_clean
     );
     assert!(
         tilt_slid < 1.1 * tilt_clean,

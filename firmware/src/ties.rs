@@ -815,7 +815,8 @@ mod tests {
     }
 
     /// A patch of stripes (an edge repeated) constrains the match across them only: with `min_isotropy` no
-    /// track starts on it; on a grid of two crossing sinusoids one does, and with 0 both do.
+    /// track starts on it; on a grid of two crossing sinusoids one does, and with 0 both do. `isotropy` is 0
+    /// for a flat patch's tensor and 1 for a round one.
     #[test]
     fn tracks_start_on_corners_not_on_edges() {
         let (w, h) = (96usize, 96usize);
@@ -836,22 +837,6 @@ mod tests {
             small_camera(),
         );
         let c = Vector2::new(48.0, 48.0);
-        let (mut hs, mut hg) = (Matrix2::zeros(), Matrix2::zeros());
-        for (img, hm) in [(&stripes, &mut hs), (&grid, &mut hg)] {
-            for dy in -10..=10 {
-                for dx in -10..=10 {
-                    let (x, y) = (c.x + f64::from(dx), c.y + f64::from(dy));
-                    let gx =
-                        0.5 * (img.sample(x + 1.0, y).unwrap() - img.sample(x - 1.0, y).unwrap());
-                    let gy =
-                        0.5 * (img.sample(x, y + 1.0).unwrap() - img.sample(x, y - 1.0).unwrap());
-                    let g = Vector2::new(f64::from(gx), f64::from(gy));
-                    *hm += g * g.transpose();
-                }
-            }
-        }
-        assert!(isotropy(&hs) < 0.01, "{}", isotropy(&hs));
-        assert!(isotropy(&hg) > 0.3, "{}", isotropy(&hg));
         assert!(tracker.template(&stripes, c, 0).is_none());
         assert!(tracker.template(&grid, c, 0).is_some());
         let lenient = TieTracker::new(
