@@ -28,7 +28,8 @@
 //! attitude_bias_in_sigma = false  # true: the unmodelled bias (σ and τ above) widens every sag's σ
 //! sigma_swing_deg = 0.0    # > 0: a wind swing per keyframe about the conductors' chords, under this prior
 //! tie_points = true        # the onboard's tie points (ground features tracked over keyframes) in the adjustment
-//! sigma_tie_px = 1.0       # a tie-point observation's 1σ
+//! sigma_tie_px = 1.0       # a tie-point observation's a-priori 1σ (the loose adjustment, the strict gate)
+//! estimate_sigma_tie = true  # the strict adjustment weighs the ties by their own scatter (at most the above)
 //!
 //! [span]                   # the span fit (crate::span::SpanConfig, same keys)
 //! min_spacers = 3
@@ -125,6 +126,7 @@ pub struct SolveSettings {
     pub sigma_swing_deg: f64,
     pub tie_points: bool,
     pub sigma_tie_px: f64,
+    pub estimate_sigma_tie: bool,
     pub max_iterations: usize,
     pub adaptive_gates: bool,
 }
@@ -163,6 +165,7 @@ impl Default for SolveSettings {
             sigma_swing_deg: d.sigma_swing_deg,
             tie_points: d.tie_points,
             sigma_tie_px: d.sigma_tie_px,
+            estimate_sigma_tie: d.estimate_sigma_tie,
             max_iterations: d.max_iterations,
             adaptive_gates: d.adaptive_gates,
         }
@@ -201,6 +204,7 @@ impl SolveSettings {
             sigma_swing_deg: self.sigma_swing_deg,
             tie_points: self.tie_points,
             sigma_tie_px: self.sigma_tie_px,
+            estimate_sigma_tie: self.estimate_sigma_tie,
             max_iterations: self.max_iterations,
             adaptive_gates: self.adaptive_gates,
             ..SolveConfig::default()

@@ -164,6 +164,11 @@ pub struct SolveConfig {
     pub tie_points: bool,
     /// 1-σ of a tie-point observation, pixels.
     pub sigma_tie_px: f64,
+    /// Weigh the tie points in the strict adjustment by their own scatter: their a-posteriori σ from the loose
+    /// adjustment's residuals (Helmert's variance-component estimate for the group, between
+    /// [`MIN_SIGMA_TIE_PX`] and `sigma_tie_px`). `sigma_tie_px` stays the a-priori σ of the loose adjustment
+    /// and of the strict gate ([`TIE_GATE_SIGMAS`]).
+    pub estimate_sigma_tie: bool,
     /// Robust loss on whitened reprojection residuals (scale in σ units).
     pub loss: LossKind,
     /// Detections with a lower score are ignored.
@@ -256,6 +261,7 @@ impl Default for SolveConfig {
             sigma_centroid_px: 1.0,
             tie_points: true,
             sigma_tie_px: 1.0,
+            estimate_sigma_tie: true,
             loss: LossKind::Huber(3.0),
             min_score: 0.3,
             score_sigma: (0.0, 0.95),
@@ -373,6 +379,8 @@ pub struct SolveStats {
     pub n_tie_observations: usize,
     /// RMS reprojection error of the kept tie-point observations, pixels (NaN without any).
     pub tie_rms_px: f64,
+    /// The tie-point σ of the strict adjustment, pixels ([`SolveConfig::estimate_sigma_tie`]).
+    pub sigma_tie_px: f64,
     /// A-posteriori variance factor (2·cost / redundancy).
     pub variance_factor: f64,
     /// Wall time of the whole solve, seconds.
@@ -387,6 +395,26 @@ pub struct SolveStats {
 /// have an observation over 1 px off, typically drifting several px from end to end:
 /// `firmware/examples/ties_on_frames.rs`, session 27).
 pub const TIE_GATE_SIGMAS: f64 = 3.0;
+
+/// The smallest tie-point σ the strict adjustment takes from the residuals ([`SolveConfig::estimate_sigma_tie`]),
+/// pixels: below the scatter of the tracker's matches on rendered frames (0.12–0.24 px at half resolution).
+pub const MIN_SIGMA_TIE_PX: f64 = 0.1;
+
+/// The a-posteriori σ of one coordinate of a group of points' observations, from their residuals after an
+/// adjustment (point index, residual length in px): √(Σ r² / (2·n − 3·points)), each point's three
+/// coordinates taking their share of the redundancy (the poses' share is small beside the points'); `None`
+/// without redundancy.
+fn tie_sigma_estimate(residuals_px: impl Iterator<Item = (usize, f64)>) -> Option<f64> {
+    let (mut sq, mut n) = (0.0f64, 0usize);
+    let mut points = std::collections::BTreeSet::new();
+    for (point, r) in residuals_px {
+        sq += r * r;
+        n += 1;
+        points.insert(point);
+    }
+    let redundancy = (2 * n).checked_sub(3 * points.len()).filter(|&r| r > 0)?;
+    Some((sq / redundancy as f64).sqrt())
+}
 
 /// A tie track as the adjustment starts it: its kept observations (frame index, pixel) and its triangulated
 /// position.
@@ -1209,7 +1237,7 @@ fn solve_round(
     let held = |o: &Observation| {
         (n_tracks..first_tie).contains(&o.point) || per_point[o.point] >= cfg.min_views
     };
-    let kept_obs: Vec<Observation> = observations
+    let mut kept_obs: Vec<Observation> = observations
         .iter()
         .zip(&keep)
         .filter(|(o, k)| **k && held(o))
@@ -1221,6 +1249,22 @@ fn solve_round(
         .filter(|(_, (o, k))| **k && held(o))
         .map(|(m, _)| *m)
         .collect();
+    let sigma_tie_px = if cfg.estimate_sigma_tie {
+        let residuals_px = kept_obs
+            .iter()
+            .filter(|o| o.point >= first_tie)
+            .filter_map(|o| Some((o.point, residual_norm(o)? * cfg.sigma_tie_px)));
+        let s =
+            tie_sigma_estimate(residuals_px).map(|s| s.clamp(MIN_SIGMA_TIE_PX, cfg.sigma_tie_px));
+        if let Some(s) = s {
+            for o in kept_obs.iter_mut().filter(|o| o.point >= first_tie) {
+                o.sigma_scale = s / cfg.sigma_centroid_px;
+            }
+        }
+        s.unwrap_or(cfg.sigma_tie_px)
+    } else {
+        cfg.sigma_tie_px
+    };
     if kept_obs.is_empty() {
         return Err(SolveError::NoTracks {
             rejected: rejected + tracks.len(),
@@ -1382,6 +1426,7 @@ fn solve_round(
         } else {
             f64::NAN
         },
+        sigma_tie_px,
         variance_factor: if redundancy > 0.0 {
             2.0 * second.final_cost / redundancy
         } else {

@@ -1023,3 +1023,41 @@ fn tie_points_hold_a_wandering_tilt() {
         );
     }
 }
+
+/// The strict adjustment weighs the tie points by their own scatter (`SolveConfig::estimate_sigma_tie`): their
+/// a-posteriori σ from the loose adjustment's residuals. With ties at 0.25 px a coordinate against the a-priori
+/// 1 px the estimate comes out near their noise and the ties hold the tilt better than at the a-priori weight;
+/// at the a-priori noise it stays at the a-priori σ (the estimate never exceeds it).
+#[test]
+fn tie_points_are_weighed_by_their_own_scatter() {
+    let (_, _, cfg) = wandering_tilt_scene();
+    let fixed = SolveConfig {
+        estimate_sigma_tie: false,
+        ..cfg.clone()
+    };
+    for (noise_px, lo, hi) in [(0.25, 0.2, 0.35), (1.0, 0.95, 1.0)] {
+        let (p, mut scene, _) = wandering_tilt_scene();
+        geometry_scene::add_tie_tracks(&mut scene, 8, 6, noise_px, p.seed);
+        let (est, fix) = (
+            solve_survey(&scene.input, &cfg).unwrap(),
+            solve_survey(&scene.input, &fixed).unwrap(),
+        );
+        let (tilt_est, tilt_fix) = (tilt_rms_mrad(&est, &scene), tilt_rms_mrad(&fix, &scene));
+        let (up_est, up_fix) = (rms_up(&est, &scene), rms_up(&fix, &scene));
+        println!(
+            "ties at {noise_px} px: σ {:.3} px (RMS {:.3}); tilt RMS {tilt_fix:.3} → {tilt_est:.3} mrad, \
+             RMS dU {up_fix:.4} → {up_est:.4} m",
+            est.stats.sigma_tie_px, est.stats.tie_rms_px
+        );
+        assert_eq!(fix.stats.sigma_tie_px, cfg.sigma_tie_px);
+        assert!(
+            (lo..=hi).contains(&est.stats.sigma_tie_px),
+            "{}",
+            est.stats.sigma_tie_px
+        );
+        if noise_px < 0.5 {
+            assert!(tilt_est < 0.8 * tilt_fix, "tilt {tilt_est} vs {tilt_fix}");
+            assert!(up_est < up_fix, "dU {up_est} vs {up_fix}");
+        }
+    }
+}

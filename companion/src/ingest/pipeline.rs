@@ -179,6 +179,7 @@ fn solve_summary(
             "n_tracks": st.n_tie_tracks,
             "n_observations": st.n_tie_observations,
             "rms_px": st.tie_rms_px,
+            "sigma_px": st.sigma_tie_px,
         });
     }
     summary
