@@ -11,6 +11,9 @@ then
         camera axes (mdeg; camera x is the tilt that moves the spacers' heights) and position error (cm), and
         the adjusted attitudes of the reports' `poses.csv` against the same (a `ground.db` path instead of the
         folder: the reported poses only)
+    python training/survey_diagnostics.py detections target/survey/paper /tmp/r4k
+        the stored spacer detections against the renderer's true centres: the error by visibility and border
+        flag (spacers the frame cuts, session 28), and the tilt the spacer tracks alone prefer per pass
     python training/survey_diagnostics.py centroids models/spacer-seg-fp32.onnx /tmp/r4k
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
@@ -38,7 +41,7 @@ and, with no rendering, on a survey's output folder (`report.json` and the sim's
         the same for the tracks of `firmware/examples/ties_on_frames.rs` (the onboard tracker run on the
         rendered frames with their true poses; `CAMERA.json`: the camera of the survey's session header)
 
-`poses`, `spacers`, `ties` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
+`poses`, `spacers`, `ties`, `detections` and `curves` need only the standard library and numpy; `centroids` needs onnxruntime, pillow and pycocotools
 (the training venv or the test venv). Results of session 9: `docs/accuracy.md`, "The main job at 3840×2160".
 """
 from __future__ import annotations
@@ -395,33 +398,17 @@ def _csv_tracks(path: Path, max_gap: int = 1) -> list[list[tuple[int, float, flo
     return _split_tracks(by_id, max_gap)
 
 
-def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_px: float = 0.55,
-         gate_px: float = 1.0) -> None:
-    """`source`: a survey's output folder (its stored `Ties` packets and camera) or a CSV of
-    `firmware/examples/ties_on_frames.rs` (then `camera_json`). The tracks scored are fixed once, with the
-    true poses untouched: every observation within `gate_px` of its track's triangulation (a mismatched track
-    slides along the image, so its residuals are large all along it). Selecting them again at each trial tilt
-    (session 26) let 1–3 px tracks in and out of the set and bent the χ² curve: on paper seed 4, +21 ± 8 mdeg
-    with the 3-px per-trial gate, +13 ± 9 with the fixed 1-px set (session 27)."""
+def _true_poses(render_dir: Path) -> dict:
+    """Capture time µs → (frame, camera centre, world_from_camera matrix) of a render's frames."""
+    return {fr["capture_time_us"]: (fr["frame"], np.array(fr["camera_centre_enu"]),
+                                    quat_matrix(*fr["world_from_camera_wxyz"])) for fr in frames(render_dir)}
+
+
+def _tilted_residuals(cam: dict, true: dict):
+    """`residuals(track, tilt_mdeg)`: a track of (capture time, u, v) re-triangulated with every true camera
+    turned about its x axis by the tilt, its residuals (px; None where it does not triangulate)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import tie_tracks as tt
-
-    if camera_json is not None:
-        cam = json.loads(Path(camera_json).read_text())
-        tracks = _csv_tracks(Path(source))
-    else:
-        db = sqlite3.connect(f"file:{Path(source) / 'ground.db'}?mode=ro", uri=True)
-        cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
-        tracks = _tie_tracks(db)
-    true = {fr["capture_time_us"]: (fr["frame"], np.array(fr["camera_centre_enu"]),
-                                    quat_matrix(*fr["world_from_camera_wxyz"])) for fr in frames(render_dir)}
-    # Windows of consecutive rendered frames.
-    windows, last = [], None
-    for t, (frame, _, _) in sorted(true.items()):
-        if last is None or frame != last + 1:
-            windows.append([])
-        windows[-1].append(t)
-        last = frame
 
     def residuals(tr, tilt_mdeg: float):
         a = np.radians(tilt_mdeg / 1000)
@@ -436,6 +423,102 @@ def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_p
                 return None
         return res if np.all(np.isfinite(res)) else None
 
+    return residuals
+
+
+def _preferred_tilt(residuals, tracks, sigma_px: float) -> tuple[float, float]:
+    """The tilt (mdeg) that minimises the tracks' χ² at `sigma_px` a coordinate, and its 1σ (a parabola through
+    the χ² at trial tilts from −90 to +90 mdeg)."""
+    trial = np.arange(-90.0, 91.0, 15.0)
+    chi2 = [sum(float((r ** 2).sum()) for r in (residuals(tr, m) for tr in tracks) if r is not None)
+            / sigma_px ** 2 for m in trial]
+    c2, c1, _ = np.polyfit(trial, chi2, 2)
+    return -c1 / (2 * c2), 1 / np.sqrt(c2)
+
+
+def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: float = 4.0,
+               sigma_px: float = 0.55) -> None:
+    """The survey's stored spacer detections against the renderer's true projected centres (every rendered
+    keyframe; each true spacer takes the nearest detection of score ≥ `min_score` within `match_px`): the error
+    by the spacer's visibility and the onboard's border flag (a spacer the frame cuts has its centroid pulled
+    inward), and per pass the tilt the spacer tracks alone prefer with the true poses (as `ties`)."""
+    db = sqlite3.connect(f"file:{Path(path) / 'ground.db'}?mode=ro", uri=True)
+    cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+    keyframe = {t: k for k, t in db.execute("SELECT id, capture_time_us FROM keyframes")}
+    dets: dict[int, list] = {}
+    for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
+        if score >= min_score:
+            dets.setdefault(k, []).append((u, v, flags))
+    true = _true_poses(render_dir)
+    rendered = list(frames(render_dir))
+    n_frames = max(fr["frame"] for fr in rendered) + 1
+    rows, tracks = [], {}
+    for fr in rendered:
+        t = fr["capture_time_us"]
+        if t not in keyframe:
+            continue
+        for sp in fr["spacers"]:
+            c = np.array(sp["centre_px"])
+            near = [(float(np.hypot(u - c[0], v - c[1])), u, v, fl) for u, v, fl in dets.get(keyframe[t], [])]
+            if not near or min(near)[0] > match_px:
+                continue
+            d, u, v, fl = min(near)
+            rows.append((sp["visibility"], d, fl & 1))
+            key = (sp["span"], sp["phase"], sp["index"], fr["frame"] < n_frames // 2)
+            tracks.setdefault(key, []).append((t, u, v, sp["visibility"]))
+    if not rows:
+        sys.exit(f"no detection of {path} matches a spacer of {render_dir}")
+    a = np.array(rows)
+    print(f"{len(a)} detections matched (score ≥ {min_score}, within {match_px} px): error |d| by visibility and border")
+    for name, sel in [("whole, inside", (a[:, 0] >= 0.999) & (a[:, 2] == 0)),
+                      ("whole, in the border", (a[:, 0] >= 0.999) & (a[:, 2] == 1)),
+                      ("visibility 0.9–1", (a[:, 0] < 0.999) & (a[:, 0] >= 0.9)),
+                      ("cut (visibility < 0.9)", a[:, 0] < 0.9)]:
+        if sel.any():
+            print(f"  {name:24s} n {sel.sum():5d}  median {np.median(a[sel, 1]):.2f} px, p90 "
+                  f"{np.percentile(a[sel, 1], 90):.2f} px")
+    residuals = _tilted_residuals(cam, true)
+    both: dict[tuple, list] = {}
+    for key, tr in tracks.items():
+        both.setdefault(key[:3], []).extend(tr)
+    for name, group in [("out", [tr for key, tr in tracks.items() if key[3]]),
+                        ("back", [tr for key, tr in tracks.items() if not key[3]]),
+                        ("both passes, one track a spacer", list(both.values()))]:
+        for cut in (True, False):
+            trs = [[(t, u, v) for t, u, v, vis in tr if cut or vis >= 0.9] for tr in group]
+            trs = [tr for tr in trs if len(tr) >= 3]
+            if len(trs) < 3:
+                continue
+            tilt, sigma = _preferred_tilt(residuals, trs, sigma_px)
+            print(f"{name}, {'every detection' if cut else 'cut spacers left out'}: {len(trs)} spacer tracks, "
+                  f"preferred tilt {tilt:+.1f} ± {sigma:.1f} mdeg (at {sigma_px} px)")
+
+
+def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_px: float = 0.55,
+         gate_px: float = 1.0) -> None:
+    """`source`: a survey's output folder (its stored `Ties` packets and camera) or a CSV of
+    `firmware/examples/ties_on_frames.rs` (then `camera_json`). The tracks scored are fixed once, with the
+    true poses untouched: every observation within `gate_px` of its track's triangulation (a mismatched track
+    slides along the image, so its residuals are large all along it). Selecting them again at each trial tilt
+    (session 26) let 1–3 px tracks in and out of the set and bent the χ² curve: on paper seed 4, +21 ± 8 mdeg
+    with the 3-px per-trial gate, +13 ± 9 with the fixed 1-px set (session 27)."""
+    if camera_json is not None:
+        cam = json.loads(Path(camera_json).read_text())
+        tracks = _csv_tracks(Path(source))
+    else:
+        db = sqlite3.connect(f"file:{Path(source) / 'ground.db'}?mode=ro", uri=True)
+        cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+        tracks = _tie_tracks(db)
+    true = _true_poses(render_dir)
+    # Windows of consecutive rendered frames.
+    windows, last = [], None
+    for t, (frame, _, _) in sorted(true.items()):
+        if last is None or frame != last + 1:
+            windows.append([])
+        windows[-1].append(t)
+        last = frame
+
+    residuals = _tilted_residuals(cam, true)
     print(f"tie tracks vs the true poses, χ² at {sigma_px} px per coordinate, tracks with every observation "
           f"within {gate_px} px at the true poses; tilt = every camera turned about x")
     for w in windows:
@@ -447,14 +530,10 @@ def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_p
             continue
         kept = [tr for tr, _ in at_truth]
         res = np.concatenate([r.reshape(-1) for _, r in at_truth])
-        trial = np.arange(-90.0, 91.0, 15.0)
-        chi2 = [sum(float((r ** 2).sum()) for r in (residuals(tr, m) for tr in kept) if r is not None)
-                / sigma_px ** 2 for m in trial]
-        c2, c1, _ = np.polyfit(trial, chi2, 2)
+        tilt, sigma = _preferred_tilt(residuals, kept, sigma_px)
         f0, f1 = true[w[0]][0], true[w[-1]][0]
         print(f"frames {f0}–{f1}: {len(kept)} of {len(inside)} tracks within the gate (RMS {np.sqrt((res ** 2).mean()):.3f} "
-              f"px, median |r| {np.median(np.abs(res)):.3f} px), preferred tilt {-c1 / (2 * c2):+.1f} ± "
-              f"{1 / np.sqrt(c2):.1f} mdeg")
+              f"px, median |r| {np.median(np.abs(res)):.3f} px), preferred tilt {tilt:+.1f} ± {sigma:.1f} mdeg")
 
 
 if __name__ == "__main__":
@@ -464,7 +543,8 @@ if __name__ == "__main__":
         curves(sys.argv[2], Path(sys.argv[3]))
     elif len(sys.argv) == 5 and sys.argv[1] == "ties":
         ties(sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4]))
-    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties"):
-        {"poses": poses, "centroids": centroids, "ties": ties}[sys.argv[1]](sys.argv[2], Path(sys.argv[3]))
+    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties", "detections"):
+        {"poses": poses, "centroids": centroids, "ties": ties, "detections": detections}[sys.argv[1]](
+            sys.argv[2], Path(sys.argv[3]))
     else:
         sys.exit(__doc__)
