@@ -195,6 +195,22 @@ fn add_block<const R: usize, const K: usize>(
     }
 }
 
+/// The columns of an observation's shared-block Jacobian that are not zero, in order: the first `n` of the
+/// array. A survey's shared block holds 3 dimensions per attitude-bias knot, and one observation touches the two
+/// knots around its keyframe only, so the products with the shared block run over these.
+#[inline]
+fn active_columns<const G: usize>(d: &SMatrix<f64, 2, G>) -> ([usize; G], usize) {
+    let mut idx = [0usize; G];
+    let mut n = 0;
+    for a in 0..G {
+        if d[(0, a)] != 0.0 || d[(1, a)] != 0.0 {
+            idx[n] = a;
+            n += 1;
+        }
+    }
+    (idx, n)
+}
+
 /// Whitened, reweighted linearisation of every kept observation.
 struct Linearized<const C: usize, const G: usize> {
     lin: Vec<Option<Linearization<C, G>>>,
@@ -363,11 +379,18 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 lz.grad_c[c * C + a] += gc[a];
             }
             if G > 0 {
-                lz.u_gc_blocks[c] += l.d_global.transpose() * l.d_camera;
-                lz.u_gg += l.d_global.transpose() * l.d_global;
-                let gg = l.d_global.transpose() * l.residual;
-                for a in 0..G {
-                    lz.grad_c[gofs + a] += gg[a];
+                let (idx, n_active) = active_columns(&l.d_global);
+                let active = &idx[..n_active];
+                let dg = &l.d_global;
+                for &a in active {
+                    for b in 0..C {
+                        lz.u_gc_blocks[c][(a, b)] +=
+                            dg[(0, a)] * l.d_camera[(0, b)] + dg[(1, a)] * l.d_camera[(1, b)];
+                    }
+                    for &b in active {
+                        lz.u_gg[(a, b)] += dg[(0, a)] * dg[(0, b)] + dg[(1, a)] * dg[(1, b)];
+                    }
+                    lz.grad_c[gofs + a] += dg[(0, a)] * l.residual[0] + dg[(1, a)] * l.residual[1];
                 }
             }
             lz.v_blocks[o.point] += l.d_point.transpose() * l.d_point;
@@ -482,13 +505,22 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             let gp = lz.grad_p[i];
             ws.clear();
             let mut wg = SMatrix::<f64, G, 3>::zeros();
+            // The shared-block rows this point touches (`active_columns` of its observations).
+            let mut touched = [false; G];
             for &k in obs {
                 let Some(l) = &lz.lin[k] else { continue };
                 let w = l.d_camera.transpose() * l.d_point;
                 let y = w * vinv;
                 ws.push((self.obs[k].camera, w, y));
                 if G > 0 {
-                    wg += l.d_global.transpose() * l.d_point;
+                    let (idx, n_active) = active_columns(&l.d_global);
+                    for &a in &idx[..n_active] {
+                        touched[a] = true;
+                        for b in 0..3 {
+                            wg[(a, b)] += l.d_global[(0, a)] * l.d_point[(0, b)]
+                                + l.d_global[(1, a)] * l.d_point[(1, b)];
+                        }
+                    }
                 }
             }
             for (j, (cj, _, yj)) in ws.iter().enumerate() {
@@ -510,17 +542,20 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 }
             }
             if G > 0 {
-                let yg = wg * vinv;
-                let b = yg * gp;
-                for a in 0..G {
-                    rhs[gofs + a] += b[a];
+                let rows: Vec<usize> = (0..G).filter(|&a| touched[a]).collect();
+                for &a in &rows {
+                    let yg_a = wg.row(a) * vinv;
+                    rhs[gofs + a] += (yg_a * gp)[0];
+                    for (cj, wj, _) in &ws {
+                        let blk = -(yg_a * wj.transpose());
+                        for b in 0..C {
+                            s_mat.add(gofs + a, cj * C + b, blk[b]);
+                        }
+                    }
+                    for &b in rows.iter().take_while(|&&b| b <= a) {
+                        s_mat.add(gofs + a, gofs + b, -(yg_a * wg.row(b).transpose())[0]);
+                    }
                 }
-                for (cj, wj, _) in &ws {
-                    let blk = -(yg * wj.transpose());
-                    add_block(s_mat, gofs, cj * C, &blk, false);
-                }
-                let blk = -(yg * wg.transpose());
-                add_block(s_mat, gofs, gofs, &blk, true);
             }
         }
         v_inv
@@ -626,12 +661,13 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 let Some(l) = &lz.lin[k] else { continue };
                 let c = self.obs[k].camera;
                 let bc = l.d_camera.transpose() * l.d_point * vinv;
-                let bg = l.d_global.transpose() * l.d_point * vinv;
                 for a in 0..C {
                     *dense.entry(c * C + a).or_insert_with(Vector3::zeros) += bc.row(a).transpose();
                 }
-                for a in 0..G {
-                    *dense.entry(gofs + a).or_insert_with(Vector3::zeros) += bg.row(a).transpose();
+                let (idx, n_active) = active_columns(&l.d_global);
+                for &a in &idx[..n_active] {
+                    let bg = (l.d_global.column(a).transpose() * l.d_point * vinv).transpose();
+                    *dense.entry(gofs + a).or_insert_with(Vector3::zeros) += bg;
                 }
             }
             *b_i = dense.into_iter().collect();
