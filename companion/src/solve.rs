@@ -162,7 +162,8 @@ pub struct SolveConfig {
     pub sigma_centroid_px: f64,
     /// Use the tie points ([`SurveyInput::tie_tracks`]) in the adjustment.
     pub tie_points: bool,
-    /// 1-σ of a tie-point observation, pixels.
+    /// A-priori 1σ of a tie-point observation, pixels: the loose adjustment's and the strict gate's (the strict
+    /// adjustment's with `estimate_sigma_tie` off).
     pub sigma_tie_px: f64,
     /// Weigh the tie points in the strict adjustment by their own scatter: their a-posteriori σ from the loose
     /// adjustment's residuals (Helmert's variance-component estimate for the group, between
@@ -1628,9 +1629,23 @@ fn validate(input: &SurveyInput) -> Result<(), SolveError> {
 
 #[cfg(test)]
 mod tests {
-    use super::{centroid_share_of_ray, pose_shifts, score_sigma_scale, swing_chords};
+    use super::{
+        centroid_share_of_ray, pose_shifts, score_sigma_scale, swing_chords, tie_sigma_estimate,
+    };
     use crate::ledger::{LedgerEnu, TowerEnu};
     use nalgebra::Vector3;
+
+    /// Σ r² over the redundancy 2n − 3·points: two points seen three times each with residuals of length √2 px
+    /// (1 px a coordinate) give 12 / (12 − 6) → √2 px a coordinate; one point seen once has no redundancy.
+    #[test]
+    fn tie_sigma_estimate_takes_the_points_share_of_the_redundancy() {
+        let r = std::f64::consts::SQRT_2;
+        let obs = [(7, r), (7, r), (7, r), (9, r), (9, r), (9, r)];
+        let s = tie_sigma_estimate(obs.into_iter()).unwrap();
+        assert!((s - 2f64.sqrt()).abs() < 1e-12, "{s}");
+        assert_eq!(tie_sigma_estimate([(1, 0.5)].into_iter()), None);
+        assert_eq!(tie_sigma_estimate(std::iter::empty()), None);
+    }
 
     /// Two phases 7 m apart, their spacers blown 3° out of their vertical planes: each spacer's chord is its
     /// phase's attachment line (at the towers' offsets), not the line above the blown-out spacer.
