@@ -451,7 +451,8 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
             dets.setdefault(k, []).append((u, v, flags))
     true = _true_poses(render_dir)
     rendered = list(frames(render_dir))
-    n_frames = max(fr["frame"] for fr in rendered) + 1
+    # The flight's frames (the render may hold a part of them): the first half flies out.
+    n_frames = db.execute("SELECT MAX(frame_id) FROM keyframes").fetchone()[0] + 1
     rows, tracks = [], {}
     for fr in rendered:
         t = fr["capture_time_us"]
