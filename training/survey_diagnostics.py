@@ -11,9 +11,10 @@ then
         camera axes (mdeg; camera x is the tilt that moves the spacers' heights) and position error (cm), and
         the adjusted attitudes of the reports' `poses.csv` against the same (a `ground.db` path instead of the
         folder: the reported poses only)
-    python training/survey_diagnostics.py detections target/survey/paper /tmp/r4k
-        the stored spacer detections against the renderer's true centres: the error by visibility and border
-        flag (spacers the frame cuts, session 28), and the tilt the spacer tracks alone prefer per pass
+    python training/survey_diagnostics.py detections target/survey/paper /tmp/r4k [MATCH_PX]
+        the stored spacer detections against the renderer's true centres (matched within MATCH_PX, 4 by
+        default): the error by visibility and border flag (spacers the frame cuts, session 28), and the tilt the
+        spacer tracks alone prefer per pass and over both
     python training/survey_diagnostics.py centroids models/spacer-seg-fp32.onnx /tmp/r4k
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
@@ -544,6 +545,8 @@ if __name__ == "__main__":
         curves(sys.argv[2], Path(sys.argv[3]))
     elif len(sys.argv) == 5 and sys.argv[1] == "ties":
         ties(sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4]))
+    elif len(sys.argv) == 5 and sys.argv[1] == "detections":
+        detections(sys.argv[2], Path(sys.argv[3]), match_px=float(sys.argv[4]))
     elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties", "detections"):
         {"poses": poses, "centroids": centroids, "ties": ties, "detections": detections}[sys.argv[1]](
             sys.argv[2], Path(sys.argv[3]))
