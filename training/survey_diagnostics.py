@@ -399,10 +399,10 @@ def _csv_tracks(path: Path, max_gap: int = 1) -> list[list[tuple[int, float, flo
     return _split_tracks(by_id, max_gap)
 
 
-def _true_poses(render_dir: Path) -> dict:
-    """Capture time µs → (frame, camera centre, world_from_camera matrix) of a render's frames."""
+def _true_poses(rendered) -> dict:
+    """Capture time µs → (frame, camera centre, world_from_camera matrix) of a render's frame records."""
     return {fr["capture_time_us"]: (fr["frame"], np.array(fr["camera_centre_enu"]),
-                                    quat_matrix(*fr["world_from_camera_wxyz"])) for fr in frames(render_dir)}
+                                    quat_matrix(*fr["world_from_camera_wxyz"])) for fr in rendered}
 
 
 def _tilted_residuals(cam: dict, true: dict):
@@ -450,8 +450,8 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
     for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
         if score >= min_score:
             dets.setdefault(k, []).append((u, v, flags))
-    true = _true_poses(render_dir)
     rendered = list(frames(render_dir))
+    true = _true_poses(rendered)
     # The flight's frames (the render may hold a part of them): the first half flies out.
     n_frames = db.execute("SELECT MAX(frame_id) FROM keyframes").fetchone()[0] + 1
     rows, tracks = [], {}
@@ -511,7 +511,7 @@ def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_p
         db = sqlite3.connect(f"file:{Path(source) / 'ground.db'}?mode=ro", uri=True)
         cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
         tracks = _tie_tracks(db)
-    true = _true_poses(render_dir)
+    true = _true_poses(frames(render_dir))
     # Windows of consecutive rendered frames.
     windows, last = [], None
     for t, (frame, _, _) in sorted(true.items()):

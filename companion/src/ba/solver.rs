@@ -542,8 +542,13 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 }
             }
             if G > 0 {
-                let rows: Vec<usize> = (0..G).filter(|&a| touched[a]).collect();
-                for &a in &rows {
+                let (mut rows, mut n_rows) = ([0usize; G], 0);
+                for a in (0..G).filter(|&a| touched[a]) {
+                    rows[n_rows] = a;
+                    n_rows += 1;
+                }
+                let rows = &rows[..n_rows];
+                for &a in rows {
                     let yg_a = wg.row(a) * vinv;
                     rhs[gofs + a] += (yg_a * gp)[0];
                     for (cj, wj, _) in &ws {
