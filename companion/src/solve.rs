@@ -57,6 +57,8 @@ pub mod detection_flags {
     pub const BORDER: u8 = sagscope_protocol::packets::DETECTION_FLAG_BORDER;
     /// At least n conductor pixels lie within radius R of the centroid (the onboard filter's support test).
     pub const CONDUCTOR_SUPPORT: u8 = sagscope_protocol::packets::DETECTION_FLAG_CONDUCTOR_SUPPORT;
+    /// The mask reaches the frame's edge: the frame may cut the spacer, its centroid then lies inward.
+    pub const FRAME_CUT: u8 = sagscope_protocol::packets::DETECTION_FLAG_FRAME_CUT;
 }
 
 /// One spacer detection in one keyframe.
@@ -183,6 +185,9 @@ pub struct SolveConfig {
     pub score_sigma: (f64, f64),
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
+    /// Ignore detections whose mask reaches the frame's edge (the frame cuts the spacer, so the centroid of the
+    /// part in view is not its centre: 1–12 px off on paper seed 4, median 4.7 px, against 0.2–0.3 px whole).
+    pub drop_frame_cut: bool,
     /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
     pub require_conductor_support: bool,
     /// Triangulation gate: smallest angle between two rays of a track, degrees.
@@ -267,6 +272,7 @@ impl Default for SolveConfig {
             min_score: 0.3,
             score_sigma: (0.0, 0.95),
             drop_border: false,
+            drop_frame_cut: true,
             require_conductor_support: true,
             min_ray_angle_deg: 2.0,
             min_depth_m: 1.0,
@@ -523,6 +529,7 @@ pub fn solve_survey(input: &SurveyInput, cfg: &SolveConfig) -> Result<SurveySolu
             let usable = det.score >= cfg.min_score
                 && det.centroid_px.iter().all(|v| v.is_finite())
                 && !(cfg.drop_border && det.flags & detection_flags::BORDER != 0)
+                && !(cfg.drop_frame_cut && det.flags & detection_flags::FRAME_CUT != 0)
                 && !(cfg.require_conductor_support
                     && det.flags & detection_flags::CONDUCTOR_SUPPORT == 0);
             if usable {

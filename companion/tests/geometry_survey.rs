@@ -11,7 +11,8 @@ use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML, SolveSettin
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
 use sagscope_companion::solve::{
-    SolveConfig, SolveError, SurveySolution, centroid_share_of_ray, solve_survey,
+    Detection, SolveConfig, SolveError, SurveySolution, centroid_share_of_ray, detection_flags,
+    solve_survey,
 };
 use sagscope_companion::triangulate::{TriangulationGates, View, triangulate};
 
@@ -1060,4 +1061,60 @@ fn tie_points_are_weighed_by_their_own_scatter() {
             assert!(up_est < up_fix, "dU {up_est} vs {up_fix}");
         }
     }
+}
+
+/// Detections the frame cuts (`detection_flags::FRAME_CUT`, set onboard where the mask reaches the frame's edge)
+/// are dropped by default (`SolveConfig::drop_frame_cut`): their centroid is that of the part in view, pulled
+/// inward. Here every spacer detection in the bottom 12 % of the image is moved 5 px up (inward, the median
+/// offset of such detections in the survey's frames) and flagged: kept, they move the spacers; dropped, the
+/// solve is the one without them.
+#[test]
+fn detections_the_frame_cuts_are_dropped() {
+    let clean = generate(&SceneParams::small());
+    let mut cut = clean.input.clone();
+    let mut without = clean.input.clone();
+    let mut n_cut = 0usize;
+    for (k, w) in cut.keyframes.iter_mut().zip(&mut without.keyframes) {
+        let near_bottom = |d: &Detection| d.score == 0.9 && d.centroid_px.y > 0.88 * 2160.0;
+        w.detections.retain(|d| !near_bottom(d));
+        for d in &mut k.detections {
+            if near_bottom(d) {
+                d.centroid_px.y -= 5.0;
+                d.flags |= detection_flags::FRAME_CUT;
+                n_cut += 1;
+            }
+        }
+    }
+    let cfg = SolveConfig::default();
+    assert!(cfg.drop_frame_cut);
+    let keep = SolveConfig {
+        drop_frame_cut: false,
+        ..cfg.clone()
+    };
+    let reference = solve_survey(&clean.input, &cfg).unwrap();
+    let dropped = solve_survey(&cut, &cfg).unwrap();
+    let omitted = solve_survey(&without, &cfg).unwrap();
+    let kept = solve_survey(&cut, &keep).unwrap();
+    let up = |sol: &SurveySolution| mean_up_error(sol, &clean.truth).0;
+    let (up_ref, up_drop, up_keep) = (up(&reference), up(&dropped), up(&kept));
+    println!(
+        "{n_cut} of {} detections cut: mean dU clean {up_ref:+.4} m, cut and dropped {up_drop:+.4} m, \
+         cut and kept {up_keep:+.4} m",
+        reference.stats.n_detections
+    );
+    assert!(n_cut > 20, "{n_cut}");
+    assert_eq!(
+        dropped.stats.n_detections + n_cut,
+        reference.stats.n_detections
+    );
+    assert_eq!(kept.stats.n_detections, reference.stats.n_detections);
+    // Dropped is exactly the survey without them.
+    assert_eq!(dropped.spacers.len(), clean.truth.len());
+    assert_eq!(dropped.spacers.len(), omitted.spacers.len());
+    for (a, b) in dropped.spacers.iter().zip(&omitted.spacers) {
+        assert!((a.position_m - b.position_m).norm() < 1e-9);
+    }
+    // Kept, the 5 px move the spacers by centimetres.
+    assert!((up_keep - up_ref).abs() > 0.02, "{up_keep} vs {up_ref}");
+    assert!((up_drop - up_ref).abs() < 0.5 * (up_keep - up_ref).abs());
 }

@@ -30,8 +30,8 @@ use nalgebra::Vector2;
 use sagscope_protocol::geodesy::{Geodetic, LocalFrame};
 use sagscope_protocol::packets::{
     ConductorSamples, CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT,
-    Detection, Keyframe, MAX_DETECTIONS, Packet, Pose, STATUS_FLAG_SPOOLING,
-    STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status, TiePoint, TiePoints,
+    DETECTION_FLAG_FRAME_CUT, Detection, Keyframe, MAX_DETECTIONS, Packet, Pose,
+    STATUS_FLAG_SPOOLING, STATUS_FLAG_TELEMETRY_OK, SessionHeader, Status, TiePoint, TiePoints,
 };
 use sagscope_protocol::quantize::wire_string;
 use sagscope_protocol::reliability::SenderStats;
@@ -94,6 +94,8 @@ pub struct Counters {
     pub detections_refined: AtomicU64,
     /// Detections flagged in the border.
     pub detections_border: AtomicU64,
+    /// Detections flagged as cut by the frame.
+    pub detections_frame_cut: AtomicU64,
     /// Conductor centreline samples sent (`[conductors] max_samples`).
     pub curve_samples: AtomicU64,
     /// Tie-point observations sent (`[ties]`), tracks started, and nanoseconds spent tracking.
@@ -175,6 +177,7 @@ pub struct CountersSnapshot {
     pub detections_unsupported: u64,
     pub detections_refined: u64,
     pub detections_border: u64,
+    pub detections_frame_cut: u64,
     pub curve_samples: u64,
     pub tie_points: u64,
     pub tie_tracks_started: u64,
@@ -212,6 +215,7 @@ impl Counters {
             detections_unsupported: get(&self.detections_unsupported),
             detections_refined: get(&self.detections_refined),
             detections_border: get(&self.detections_border),
+            detections_frame_cut: get(&self.detections_frame_cut),
             curve_samples: get(&self.curve_samples),
             tie_points: get(&self.tie_points),
             tie_tracks_started: get(&self.tie_tracks_started),
@@ -620,6 +624,7 @@ impl MainLoop<'_> {
         let wire = wire_detections(&spacers);
         add(&c.detections_over_limit, wire.over_limit);
         add(&c.detections_border, wire.border);
+        add(&c.detections_frame_cut, wire.frame_cut);
         let detections = wire.detections;
         let seq64 = u64::from(self.frame_seq_base) + frame.index;
         let frame_seq = u32::try_from(seq64).unwrap_or(u32::MAX);
@@ -762,6 +767,8 @@ pub struct WireDetections {
     pub over_limit: u64,
     /// Sent detections flagged in the border.
     pub border: u64,
+    /// Sent detections flagged as cut by the frame.
+    pub frame_cut: u64,
     /// Spacers out of the wire's range, skipped.
     pub out_of_range: u64,
 }
@@ -785,6 +792,9 @@ pub fn wire_detections(spacers: &[SpacerDetection]) -> WireDetections {
         if s.has_conductor_support {
             flags |= DETECTION_FLAG_CONDUCTOR_SUPPORT;
         }
+        if s.frame_cut {
+            flags |= DETECTION_FLAG_FRAME_CUT;
+        }
         match Detection::from_domain(
             &s.centroid_px,
             s.score.clamp(0.0, 1.0),
@@ -793,6 +803,7 @@ pub fn wire_detections(spacers: &[SpacerDetection]) -> WireDetections {
         ) {
             Ok(d) => {
                 out.border += u64::from(s.in_border);
+                out.frame_cut += u64::from(s.frame_cut);
                 out.detections.push(d);
             }
             Err(e) => {

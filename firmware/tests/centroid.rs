@@ -1,5 +1,5 @@
 //! Spacer centroids on synthetic masks with known sub-pixel centres: anti-aliased discs
-//! (coverage → spacer_prob), seams, touching instances, the conductor filter and the border.
+//! (coverage → spacer_prob), seams, touching instances, the conductor filter, the border and the frame's edge.
 
 use nalgebra::Vector2;
 use sagscope_firmware::segment::{CLASS_CONDUCTOR, CLASS_SPACER, SegmentationOutput};
@@ -280,6 +280,43 @@ fn false_detection_filter_and_border_flag() {
     let (dets, _) = ex.extract(&seg).unwrap();
     assert_eq!(dets.len(), 3);
     assert_eq!(dets.iter().filter(|d| !d.has_conductor_support).count(), 1);
+}
+
+#[test]
+fn a_spacer_the_frame_cuts_is_flagged_and_a_whole_one_is_not() {
+    // Grid 200 × 120 cells, stride 2: the frame is 400 × 240 px. Each disc sits on a conductor.
+    let cases = [
+        // (centre x, centre y, radius): cut by the left edge, by the bottom edge, whole one cell inside
+        // the left edge, whole in the middle.
+        ((3.0, 128.5), 8.0, true),
+        ((200.0, 236.0), 8.0, true),
+        ((10.5, 128.5), 8.0, false),
+        ((200.0, 128.5), 8.0, false),
+    ];
+    for ((cx, cy), r, cut) in cases {
+        let mut seg = empty(200, 120);
+        disc(&mut seg, cx, cy, r, 0.95);
+        conductor_row(&mut seg, (cy / 2.0) as u32);
+        let mut ex = SpacerExtractor::new(ExtractConfig {
+            keep_unsupported: true,
+            ..config(CentroidWeighting::Probability)
+        });
+        let (dets, stats) = ex.extract(&seg).unwrap();
+        assert_eq!(dets.len(), 1, "{stats:?}");
+        let d = &dets[0];
+        assert_eq!(d.frame_cut, cut, "disc at ({cx}, {cy}): {d:?}");
+        assert_eq!(stats.frame_cut, u32::from(cut));
+        let err = (d.mask_centroid_px - Vector2::new(cx, cy)).norm();
+        if cut {
+            // What the flag is for: the visible part's centroid lies well inward of the centre.
+            assert!(
+                err > 1.5,
+                "disc at ({cx}, {cy}): centroid only {err:.2} px off"
+            );
+        } else {
+            assert!(err < 0.5, "disc at ({cx}, {cy}): centroid {err:.2} px off");
+        }
+    }
 }
 
 #[test]

@@ -40,8 +40,12 @@ pub const MODEL_VERSION_LEN: usize = 24;
 pub const DETECTION_FLAG_BORDER: u8 = 1 << 0;
 /// Detection flag: the false-detection filter found enough conductor pixels near the centroid.
 pub const DETECTION_FLAG_CONDUCTOR_SUPPORT: u8 = 1 << 1;
+/// Detection flag: the mask reaches the outermost cells of the frame, so the frame may cut the spacer and pull
+/// its centroid inward (a spacer that runs out of the image is seen in part only).
+pub const DETECTION_FLAG_FRAME_CUT: u8 = 1 << 2;
 /// All detection flag bits defined in this protocol version; other bits must be zero.
-pub const DETECTION_FLAGS_KNOWN: u8 = DETECTION_FLAG_BORDER | DETECTION_FLAG_CONDUCTOR_SUPPORT;
+pub const DETECTION_FLAGS_KNOWN: u8 =
+    DETECTION_FLAG_BORDER | DETECTION_FLAG_CONDUCTOR_SUPPORT | DETECTION_FLAG_FRAME_CUT;
 
 /// Curve sample bit: found on a column scan (`u` is the column's centre and `v` was measured); clear: on a
 /// row scan (`v` is the row's centre, `u` measured).

@@ -14,9 +14,9 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
 use crate::envelope::check_quat_i16;
 use crate::packets::{
     CURVE_SAMPLE_COLUMN, CURVE_SAMPLE_WEIGHT_MASK, CURVE_WEIGHT_STEPS_PER_CELL, ConductorSamples,
-    CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, DETECTION_FLAGS_KNOWN,
-    Detection, Keyframe, MAX_CURVE_SAMPLES, MAX_DETECTIONS, MAX_TIE_POINTS, Pose, TiePoint,
-    TiePoints,
+    CurveSample, DETECTION_FLAG_BORDER, DETECTION_FLAG_CONDUCTOR_SUPPORT, DETECTION_FLAG_FRAME_CUT,
+    DETECTION_FLAGS_KNOWN, Detection, Keyframe, MAX_CURVE_SAMPLES, MAX_DETECTIONS, MAX_TIE_POINTS,
+    Pose, TiePoint, TiePoints,
 };
 
 /// A domain value that cannot be put on the wire (or a wire value that has no domain meaning).
@@ -282,6 +282,11 @@ impl Detection {
     /// The false-detection filter found conductor support.
     pub fn has_conductor_support(&self) -> bool {
         self.flags & DETECTION_FLAG_CONDUCTOR_SUPPORT != 0
+    }
+
+    /// The mask reaches the frame's edge: the frame may cut the spacer.
+    pub fn is_frame_cut(&self) -> bool {
+        self.flags & DETECTION_FLAG_FRAME_CUT != 0
     }
 }
 

@@ -116,6 +116,9 @@ pub struct SpacerDetection {
     pub has_conductor_support: bool,
     /// The centroid lies in the border band.
     pub in_border: bool,
+    /// The mask reaches the outermost cells of the frame: the frame may cut the spacer, whose centroid then
+    /// lies inward of its centre (the symmetry refinement cannot see the part outside either).
+    pub frame_cut: bool,
     /// The mask came out of a split of touching instances.
     pub split: bool,
 }
@@ -139,6 +142,8 @@ pub struct ExtractStats {
     pub kept: u32,
     /// Kept detections flagged in the border.
     pub border: u32,
+    /// Kept detections whose mask reaches the frame's edge.
+    pub frame_cut: u32,
     /// Kept detections whose centroid the image's symmetry refined.
     pub refined: u32,
 }
@@ -318,7 +323,9 @@ fn detect_instance(
         return Outcome::TooSmall;
     }
     let (mask_centroid_px, score) = centroid(seg, inst, config.weighting);
-    let extent = extent_px(seg, inst);
+    let bbox = CellBox::of(seg, inst);
+    let extent = bbox.map_or(0.0, |b| b.extent_px(seg.stride));
+    let frame_cut = bbox.is_some_and(|b| b.reaches_edge(seg.out_width, seg.out_height));
     let radius_px = config.filter_radius_px + 0.5 * extent;
     let support_px = support::conductor_pixels_within(seg, &mask_centroid_px, radius_px);
     let strong = support_px >= config.min_conductor_px;
@@ -351,6 +358,7 @@ fn detect_instance(
         conductor_support_px: support_px,
         has_conductor_support: supported,
         in_border,
+        frame_cut,
         split: inst.split,
     })
 }
@@ -364,26 +372,50 @@ fn record(outcome: Outcome, stats: &mut ExtractStats, out: &mut Vec<SpacerDetect
             stats.unsupported += u32::from(!d.has_conductor_support);
             stats.refined += u32::from(d.refined);
             stats.border += u32::from(d.in_border);
+            stats.frame_cut += u32::from(d.frame_cut);
             out.push(d);
         }
     }
 }
 
-/// The larger side of an instance's bounding box, input pixels (cells × stride).
-fn extent_px(seg: &SegmentationOutput, inst: &Instance) -> f64 {
-    let w = seg.out_width.max(1);
-    let (mut c0, mut c1, mut r0, mut r1) = (u32::MAX, 0u32, u32::MAX, 0u32);
-    for &c in &inst.cells {
-        let (col, row) = (c % w, c / w);
-        c0 = c0.min(col);
-        c1 = c1.max(col);
-        r0 = r0.min(row);
-        r1 = r1.max(row);
+/// An instance's bounding box in output cells, inclusive: columns `c0..=c1`, rows `r0..=r1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct CellBox {
+    c0: u32,
+    c1: u32,
+    r0: u32,
+    r1: u32,
+}
+
+impl CellBox {
+    /// The box of an instance's cells; `None` for an empty one.
+    fn of(seg: &SegmentationOutput, inst: &Instance) -> Option<Self> {
+        let w = seg.out_width.max(1);
+        let mut b = Self {
+            c0: u32::MAX,
+            c1: 0,
+            r0: u32::MAX,
+            r1: 0,
+        };
+        for &c in &inst.cells {
+            let (col, row) = (c % w, c / w);
+            b.c0 = b.c0.min(col);
+            b.c1 = b.c1.max(col);
+            b.r0 = b.r0.min(row);
+            b.r1 = b.r1.max(row);
+        }
+        (!inst.cells.is_empty()).then_some(b)
     }
-    if inst.cells.is_empty() {
-        return 0.0;
+
+    /// The larger side, input pixels (cells × stride).
+    fn extent_px(&self, stride: u32) -> f64 {
+        f64::from(stride) * f64::from(1 + (self.c1 - self.c0).max(self.r1 - self.r0))
     }
-    f64::from(seg.stride) * f64::from(1 + (c1 - c0).max(r1 - r0))
+
+    /// The box reaches the outermost cells of a grid `out_width × out_height`.
+    fn reaches_edge(&self, out_width: u32, out_height: u32) -> bool {
+        self.c0 == 0 || self.r0 == 0 || self.c1 + 1 >= out_width || self.r1 + 1 >= out_height
+    }
 }
 
 /// Weighted centroid (input pixels) and mean probability of an instance's cells (each cell
