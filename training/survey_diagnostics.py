@@ -13,8 +13,9 @@ then
         folder: the reported poses only)
     python training/survey_diagnostics.py detections target/survey/paper /tmp/r4k [MATCH_PX]
         the stored spacer detections against the renderer's true centres (matched within MATCH_PX, 4 by
-        default): the error by visibility and border flag (spacers the frame cuts, session 28), and the tilt the
-        spacer tracks alone prefer per pass and over both
+        default): the error by visibility and border flag (spacers the frame cuts, session 28), by the frame-cut
+        flag against the true visibility (session 29), and the tilt the spacer tracks alone prefer per pass and
+        over both
     python training/survey_diagnostics.py centroids models/spacer-seg-fp32.onnx /tmp/r4k
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
@@ -465,7 +466,7 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
             if not near or min(near)[0] > match_px:
                 continue
             d, u, v, fl = min(near)
-            rows.append((sp["visibility"], d, fl & 1))
+            rows.append((sp["visibility"], d, fl & 1, (fl >> 2) & 1))
             key = (sp["span"], sp["phase"], sp["index"], fr["frame"] < n_frames // 2)
             tracks.setdefault(key, []).append((t, u, v, sp["visibility"]))
     if not rows:
@@ -479,6 +480,13 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
         if sel.any():
             print(f"  {name:24s} n {sel.sum():5d}  median {np.median(a[sel, 1]):.2f} px, p90 "
                   f"{np.percentile(a[sel, 1], 90):.2f} px")
+    print("the onboard's frame-cut flag (bit 2: the mask reaches the frame's outermost cells; the ground drops these)")
+    for name, sel in [("whole (visibility ≥ 0.999)", a[:, 0] >= 0.999), ("cut (visibility < 0.999)", a[:, 0] < 0.999)]:
+        for flagged in (1, 0):
+            m = sel & (a[:, 3] == flagged)
+            if m.any():
+                print(f"  {name:27s} {'flagged' if flagged else 'not flagged':11s} n {m.sum():5d}  median "
+                      f"{np.median(a[m, 1]):.2f} px, p90 {np.percentile(a[m, 1], 90):.2f} px")
     residuals = _tilted_residuals(cam, true)
     both: dict[tuple, list] = {}
     for key, tr in tracks.items():

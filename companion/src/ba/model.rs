@@ -92,6 +92,21 @@ pub trait BundleModel<const C: usize, const G: usize> {
         [true; G]
     }
 
+    /// Which shared-block tangent coordinates the observations of camera `index` depend on (a survey's attitude
+    /// bias: the two knots around the keyframe's time). The solver keeps the other columns of those
+    /// observations' `d_global` at zero and leaves them out of the reduced system's profile, so a shared block
+    /// that is mostly local in time costs little to factor. Every coordinate by default.
+    fn global_support(&self, _index: usize) -> [bool; G] {
+        [true; G]
+    }
+
+    /// Whether the shared block's prior ([`BundleModel::global_prior`]) can couple coordinates `a` and `b ≠ a`
+    /// (a nonzero `(JᵀJ)_ab`); the solver leaves the pairs declared `false` out of the reduced system. Every
+    /// pair by default.
+    fn global_prior_couples(&self, _a: usize, _b: usize) -> bool {
+        true
+    }
+
     /// Whether camera `index` is held fixed.
     fn camera_fixed(&self, _index: usize) -> bool {
         false

@@ -128,21 +128,72 @@ pub struct SolverSummary {
 }
 
 /// Precomputed structure of a problem.
-struct Structure {
+struct Structure<const G: usize> {
     /// Observation indices grouped by point, cameras ascending inside a point.
     by_point: Vec<usize>,
     /// `by_point[point_start[i]..point_start[i + 1]]` are point i's observations.
     point_start: Vec<usize>,
-    /// First column of every row of the reduced camera system.
+    /// Per camera, the free shared-block coordinates its observations depend on
+    /// ([`BundleModel::global_support`] and [`BundleModel::global_free`]).
+    support: Vec<[bool; G]>,
+    /// The reduced system's rows in the order it is factored in.
+    order: SystemOrder,
+}
+
+/// Where the unknowns of the reduced camera system sit in the profile matrix, and its profile. The unknowns are
+/// numbered cameras first (`c·C + r`), then the shared block (`n_cameras·C + a`); in the matrix every camera keeps
+/// its C rows together and the cameras their order, and each shared coordinate follows the last camera it couples
+/// with (directly or through a point): a bias knot that only the keyframes around its time depend on sits among
+/// their cameras instead of spanning the whole system as a last row.
+struct SystemOrder {
+    /// Matrix row of every unknown.
+    row: Vec<usize>,
+    /// First column of every matrix row.
     first: Vec<usize>,
 }
 
+impl SystemOrder {
+    fn matrix(&self) -> ProfileMatrix {
+        ProfileMatrix::new(self.row.len(), &self.first)
+    }
+
+    /// Add `v` at unknowns (i, j) and, by symmetry, (j, i): one entry of the lower triangle. An entry outside
+    /// the profile is zero by the structure (the model's declared support) and is left out.
+    #[inline]
+    fn add(&self, m: &mut ProfileMatrix, i: usize, j: usize, v: f64) {
+        let (r, c) = (self.row[i], self.row[j]);
+        let (r, c) = if r >= c { (r, c) } else { (c, r) };
+        if c >= self.first[r] {
+            m.add(r, c, v);
+        } else {
+            debug_assert!(
+                v == 0.0,
+                "entry ({i}, {j}) = {v} outside the declared structure"
+            );
+        }
+    }
+
+    /// Solve `S x = b` after the factorisation, `b` and `x` indexed by unknown; `scratch` is any buffer.
+    fn solve(&self, m: &ProfileMatrix, b: &mut [f64], scratch: &mut Vec<f64>) {
+        scratch.resize(b.len(), 0.0);
+        for (i, &r) in self.row.iter().enumerate() {
+            scratch[r] = b[i];
+        }
+        m.solve_in_place(scratch);
+        for (i, &r) in self.row.iter().enumerate() {
+            b[i] = scratch[r];
+        }
+    }
+}
+
 fn build_structure<const C: usize, const G: usize>(
-    n_cameras: usize,
     n_points: usize,
     observations: &[Observation],
     active: &[bool],
-) -> Structure {
+    support: Vec<[bool; G]>,
+    prior_couples: impl Fn(usize, usize) -> bool,
+) -> Structure<G> {
+    let n_cameras = support.len();
     let mut by_point: Vec<usize> = (0..observations.len()).filter(|&k| active[k]).collect();
     by_point.sort_by_key(|&k| (observations[k].point, observations[k].camera));
     let mut point_start = vec![0usize; n_points + 1];
@@ -152,28 +203,103 @@ fn build_structure<const C: usize, const G: usize>(
     for i in 0..n_points {
         point_start[i + 1] += point_start[i];
     }
+    let touched = |i: usize| {
+        let mut t = [false; G];
+        for &k in &by_point[point_start[i]..point_start[i + 1]] {
+            for (t, s) in t.iter_mut().zip(&support[observations[k].camera]) {
+                *t |= *s;
+            }
+        }
+        t
+    };
+    // The cameras each camera and each shared coordinate couple with: a camera with the cameras of its points,
+    // a shared coordinate with the cameras that depend on it and, through the points, with every camera of a
+    // point one of whose observations does.
     let mut first_cam: Vec<usize> = (0..n_cameras).collect();
+    let (mut lo, mut hi) = ([usize::MAX; G], [0usize; G]);
+    for (c, sup) in support.iter().enumerate() {
+        for a in (0..G).filter(|&a| sup[a]) {
+            lo[a] = lo[a].min(c);
+            hi[a] = hi[a].max(c);
+        }
+    }
     for i in 0..n_points {
         let obs = &by_point[point_start[i]..point_start[i + 1]];
-        if let Some(&k0) = obs.first() {
-            let min_cam = observations[k0].camera;
-            for &k in obs {
-                let c = observations[k].camera;
-                first_cam[c] = first_cam[c].min(min_cam);
+        let (Some(&k0), Some(&k1)) = (obs.first(), obs.last()) else {
+            continue;
+        };
+        let (min_cam, max_cam) = (observations[k0].camera, observations[k1].camera);
+        for &k in obs {
+            let c = observations[k].camera;
+            first_cam[c] = first_cam[c].min(min_cam);
+        }
+        let t = touched(i);
+        for a in (0..G).filter(|&a| t[a]) {
+            lo[a] = lo[a].min(min_cam);
+            hi[a] = hi[a].max(max_cam);
+        }
+    }
+    // Matrix order: each camera's rows, then the shared coordinates whose last coupled camera it is; the ones
+    // coupled with no camera last.
+    let n = n_cameras * C + G;
+    let gofs = n_cameras * C;
+    let mut after: Vec<Vec<usize>> = vec![Vec::new(); n_cameras + 1];
+    for a in 0..G {
+        after[if lo[a] == usize::MAX {
+            n_cameras
+        } else {
+            hi[a]
+        }]
+        .push(a);
+    }
+    let mut row = vec![0usize; n];
+    let mut next = 0usize;
+    for (c, shared) in after.iter().enumerate() {
+        if c < n_cameras {
+            for r in 0..C {
+                row[c * C + r] = next + r;
+            }
+            next += C;
+        }
+        for &a in shared {
+            row[gofs + a] = next;
+            next += 1;
+        }
+    }
+    let mut first: Vec<usize> = (0..n).collect();
+    for (c, &fc) in first_cam.iter().enumerate() {
+        for r in 0..C {
+            first[row[c * C + r]] = row[fc * C];
+        }
+    }
+    let mut reach = |a: usize, col: usize| {
+        let r = row[gofs + a];
+        first[r] = first[r].min(col);
+    };
+    for a in (0..G).filter(|&a| lo[a] != usize::MAX) {
+        reach(a, row[lo[a] * C]);
+    }
+    // Shared coordinates with each other: those of one point, and where the shared block's prior couples them.
+    for i in 0..n_points {
+        let t = touched(i);
+        if let Some(min_row) = (0..G).filter(|&a| t[a]).map(|a| row[gofs + a]).min() {
+            for a in (0..G).filter(|&a| t[a]) {
+                reach(a, min_row);
             }
         }
     }
-    let n = n_cameras * C + G;
-    let mut first = vec![0usize; n];
-    for (c, &fc) in first_cam.iter().enumerate() {
-        for r in 0..C {
-            first[c * C + r] = fc * C;
+    for a in 0..G {
+        for b in 0..G {
+            if a != b && prior_couples(a, b) {
+                reach(a, row[gofs + b]);
+            }
         }
     }
     Structure {
         by_point,
         point_start,
-        first,
+        support,
+        order: SystemOrder { row, first },
     }
 }
 
@@ -229,7 +355,7 @@ struct Linearized<const C: usize, const G: usize> {
 struct Solver<'a, const C: usize, const G: usize, M: BundleModel<C, G>> {
     model: &'a M,
     obs: &'a [Observation],
-    st: Structure,
+    st: Structure<G>,
     opts: SolverOptions,
     n_cameras: usize,
     n_points: usize,
@@ -295,7 +421,19 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             })
             .collect();
         let excluded = active.iter().filter(|a| !**a).count();
-        let st = build_structure::<C, G>(n_cameras, n_points, observations, &active);
+        let free_global = model.global_free();
+        let support = (0..n_cameras)
+            .map(|c| {
+                let mut s = model.global_support(c);
+                for (s, f) in s.iter_mut().zip(&free_global) {
+                    *s &= *f;
+                }
+                s
+            })
+            .collect();
+        let st = build_structure::<C, G>(n_points, observations, &active, support, |a, b| {
+            free_global[a] && free_global[b] && model.global_prior_couples(a, b)
+        });
         let solver = Solver {
             model,
             obs: observations,
@@ -303,7 +441,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             opts: *opts,
             n_cameras,
             n_points,
-            free_global: model.global_free(),
+            free_global,
         };
         Ok((solver, excluded))
     }
@@ -367,8 +505,10 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             if self.model.camera_fixed(o.camera) {
                 l.d_camera.fill(0.0);
             }
-            for (g, free) in self.free_global.iter().enumerate() {
-                if !free {
+            // Fixed coordinates, and those the camera does not depend on (zero by the model's contract; kept
+            // at zero so nothing falls outside the profile).
+            for (g, on) in self.st.support[o.camera].iter().enumerate() {
+                if !on {
                     l.d_global.column_mut(g).fill(0.0);
                 }
             }
@@ -454,6 +594,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         rhs: &mut [f64],
     ) -> Vec<Option<Matrix3<f64>>> {
         s_mat.clear();
+        let ord = &self.st.order;
         let gofs = self.n_cameras * C;
         for (r, g) in rhs.iter_mut().zip(&lz.grad_c) {
             *r = -g;
@@ -467,9 +608,13 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                     u[(a, a)] += lambda * self.clamp(lz.diag_c[c * C + a]);
                 }
             }
-            add_block(s_mat, c * C, c * C, &u, true);
-            if G > 0 {
-                add_block(s_mat, gofs, c * C, &lz.u_gc_blocks[c], false);
+            let base = ord.row[c * C];
+            add_block(s_mat, base, base, &u, true);
+            // The shared-block rows this camera's observations touch (the others are zero here).
+            for (a, _) in self.st.support[c].iter().enumerate().filter(|(_, on)| **on) {
+                for b in 0..C {
+                    ord.add(s_mat, gofs + a, c * C + b, lz.u_gc_blocks[c][(a, b)]);
+                }
             }
         }
         if G > 0 {
@@ -481,7 +626,12 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                     u[(a, a)] = 1.0;
                 }
             }
-            add_block(s_mat, gofs, gofs, &u, true);
+            // Lower triangle; a fixed coordinate's row is its diagonal alone (the rest of it is zero).
+            for a in 0..G {
+                for b in 0..=a {
+                    ord.add(s_mat, gofs + a, gofs + b, u[(a, b)]);
+                }
+            }
         }
         let mut v_inv = vec![None; self.n_points];
         let mut ws: Vec<(usize, SMatrix<f64, C, 3>, SMatrix<f64, C, 3>)> = Vec::new();
@@ -534,10 +684,10 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                         if k != j {
                             blk -= yk * ws[j].1.transpose();
                         }
-                        add_block(s_mat, cj * C, ck * C, &blk, true);
+                        add_block(s_mat, ord.row[cj * C], ord.row[ck * C], &blk, true);
                     } else {
                         let blk = -(yj * wk.transpose());
-                        add_block(s_mat, cj * C, ck * C, &blk, false);
+                        add_block(s_mat, ord.row[cj * C], ord.row[ck * C], &blk, false);
                     }
                 }
             }
@@ -554,11 +704,16 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                     for (cj, wj, _) in &ws {
                         let blk = -(yg_a * wj.transpose());
                         for b in 0..C {
-                            s_mat.add(gofs + a, cj * C + b, blk[b]);
+                            ord.add(s_mat, gofs + a, cj * C + b, blk[b]);
                         }
                     }
                     for &b in rows.iter().take_while(|&&b| b <= a) {
-                        s_mat.add(gofs + a, gofs + b, -(yg_a * wg.row(b).transpose())[0]);
+                        ord.add(
+                            s_mat,
+                            gofs + a,
+                            gofs + b,
+                            -(yg_a * wg.row(b).transpose())[0],
+                        );
                     }
                 }
             }
@@ -649,7 +804,8 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
     ) -> (Vec<Option<Matrix3<f64>>>, Option<DMatrix<f64>>) {
         let lz = self.linearize(s);
         let n = self.dim();
-        let mut s_mat = ProfileMatrix::new(n, &self.st.first);
+        let ord = &self.st.order;
+        let mut s_mat = ord.matrix();
         let mut rhs = vec![0.0; n];
         let v_inv = self.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
         if s_mat.factor().is_err() {
@@ -657,7 +813,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         }
         let gofs = self.n_cameras * C;
         let m = limit.min(self.n_points);
-        // B_i, sparse: the reduced-system indices point i touches and its three columns there.
+        // B_i, sparse: the reduced-system rows (matrix order) point i touches and its three columns there.
         let mut couplings: Vec<Vec<(usize, Vector3<f64>)>> = vec![Vec::new(); m];
         for (i, b_i) in couplings.iter_mut().enumerate() {
             let Some(vinv) = v_inv[i] else { continue };
@@ -667,12 +823,16 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                 let c = self.obs[k].camera;
                 let bc = l.d_camera.transpose() * l.d_point * vinv;
                 for a in 0..C {
-                    *dense.entry(c * C + a).or_insert_with(Vector3::zeros) += bc.row(a).transpose();
+                    *dense
+                        .entry(ord.row[c * C + a])
+                        .or_insert_with(Vector3::zeros) += bc.row(a).transpose();
                 }
                 let (idx, n_active) = active_columns(&l.d_global);
                 for &a in &idx[..n_active] {
                     let bg = (l.d_global.column(a).transpose() * l.d_point * vinv).transpose();
-                    *dense.entry(gofs + a).or_insert_with(Vector3::zeros) += bg;
+                    *dense
+                        .entry(ord.row[gofs + a])
+                        .or_insert_with(Vector3::zeros) += bg;
                 }
             }
             *b_i = dense.into_iter().collect();
@@ -721,8 +881,9 @@ pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
     let n_cameras = solver.n_cameras;
     let lz = solver.linearize(state);
     let n = solver.dim();
-    let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
+    let mut s_mat = solver.st.order.matrix();
     let mut rhs = vec![0.0; n];
+    let mut scratch = Vec::new();
     let v_inv = solver.reduce(&lz, 0.0, &mut s_mat, &mut rhs);
     s_mat.factor().map_err(|_| BaError::Singular)?;
     let mut out = Vec::with_capacity(changes.len());
@@ -736,7 +897,7 @@ pub fn prior_responses<const C: usize, const G: usize, M: BundleModel<C, G>>(
                 dc[c * C + a] -= g[a];
             }
         }
-        s_mat.solve_in_place(&mut dc);
+        solver.st.order.solve(&s_mat, &mut dc, &mut scratch);
         let shifts = solver
             .back_substitute(&lz, &v_inv, &dc, false)
             .into_iter()
@@ -759,8 +920,9 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
     let n_cameras = solver.n_cameras;
     let initial_cost = solver.cost(state).ok_or(BaError::InitialCostNotFinite)?;
     let n = solver.dim();
-    let mut s_mat = ProfileMatrix::new(n, &solver.st.first);
+    let mut s_mat = solver.st.order.matrix();
     let mut rhs = vec![0.0; n];
+    let mut scratch = Vec::new();
     let mut cost = initial_cost;
     let mut lambda = 1.0 / opts.initial_trust_region_radius;
     let mut nu = 2.0;
@@ -789,7 +951,7 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
         let step = match s_mat.factor() {
             Ok(()) => {
                 let mut dc = rhs.clone();
-                s_mat.solve_in_place(&mut dc);
+                solver.st.order.solve(&s_mat, &mut dc, &mut scratch);
                 let dp: Vec<Vector3<f64>> = solver
                     .back_substitute(&lz, &v_inv, &dc, true)
                     .into_iter()
@@ -881,4 +1043,189 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
         point_covariances,
         point_pose_covariance,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ba::model::Prior;
+    use nalgebra::{Vector2, Vector3};
+
+    /// A linear toy: camera c sees point X at `(X.x + a_c X.z + t_c.x + o_k.x, X.y + b_c X.z + t_c.y + o_k.y)`,
+    /// with a per-camera offset `t_c` and one of `K` shared offsets `o_k` (k = the camera's group in time),
+    /// unit priors on both. `local` declares the true support of the shared block; without it every
+    /// coordinate is declared, as a model that does not override [`BundleModel::global_support`].
+    struct Toy {
+        groups: usize,
+        n_cameras: usize,
+        local: bool,
+    }
+
+    const K: usize = 4;
+
+    impl Toy {
+        fn group(&self, c: usize) -> usize {
+            c * self.groups / self.n_cameras
+        }
+        fn slopes(c: usize) -> (f64, f64) {
+            let t = c as f64;
+            ((0.3 * t).sin(), (0.7 * t).cos())
+        }
+    }
+
+    impl BundleModel<2, { 2 * K }> for Toy {
+        type Camera = Vector2<f64>;
+        type Global = SVector<f64, { 2 * K }>;
+
+        fn residual(
+            &self,
+            obs: &Observation,
+            camera: &Vector2<f64>,
+            global: &Self::Global,
+            x: &Vector3<f64>,
+        ) -> Option<Vector2<f64>> {
+            let (a, b) = Self::slopes(obs.camera);
+            let k = self.group(obs.camera);
+            let o = Vector2::new(global[2 * k], global[2 * k + 1]);
+            Some(Vector2::new(x.x + a * x.z, x.y + b * x.z) + camera + o - obs.observed)
+        }
+
+        fn linearize(
+            &self,
+            obs: &Observation,
+            camera: &Vector2<f64>,
+            global: &Self::Global,
+            x: &Vector3<f64>,
+        ) -> Option<Linearization<2, { 2 * K }>> {
+            let (a, b) = Self::slopes(obs.camera);
+            let k = self.group(obs.camera);
+            let mut d_global = SMatrix::<f64, 2, { 2 * K }>::zeros();
+            d_global[(0, 2 * k)] = 1.0;
+            d_global[(1, 2 * k + 1)] = 1.0;
+            Some(Linearization {
+                residual: self.residual(obs, camera, global, x)?,
+                d_camera: SMatrix::identity(),
+                d_point: SMatrix::<f64, 2, 3>::new(1.0, 0.0, a, 0.0, 1.0, b),
+                d_global,
+            })
+        }
+
+        fn camera_plus(&self, camera: &Vector2<f64>, delta: &SVector<f64, 2>) -> Vector2<f64> {
+            camera + delta
+        }
+
+        fn global_plus(
+            &self,
+            global: &Self::Global,
+            delta: &SVector<f64, { 2 * K }>,
+        ) -> Self::Global {
+            global + delta
+        }
+
+        fn camera_prior(&self, _index: usize, camera: &Vector2<f64>) -> Option<Prior<2>> {
+            Some(Prior {
+                residual: *camera,
+                jacobian: SMatrix::identity(),
+            })
+        }
+
+        fn global_prior(&self, global: &Self::Global) -> Option<Prior<{ 2 * K }>> {
+            Some(Prior {
+                residual: *global,
+                jacobian: SMatrix::identity(),
+            })
+        }
+
+        fn global_prior_couples(&self, _a: usize, _b: usize) -> bool {
+            !self.local
+        }
+
+        fn global_support(&self, index: usize) -> [bool; 2 * K] {
+            let mut s = [!self.local; 2 * K];
+            let k = self.group(index);
+            s[2 * k] = true;
+            s[2 * k + 1] = true;
+            s
+        }
+    }
+
+    /// Cameras in time order along a line, each point seen by a run of neighbouring cameras.
+    fn problem(
+        n_cameras: usize,
+        n_points: usize,
+    ) -> (BundleState<Vector2<f64>, SVector<f64, 8>>, Vec<Observation>) {
+        let mut obs = Vec::new();
+        let mut points = Vec::new();
+        for i in 0..n_points {
+            let truth = Vector3::new(
+                i as f64,
+                (i as f64 * 0.37).sin(),
+                2.0 + (i as f64 * 0.11).cos(),
+            );
+            points.push(truth + Vector3::new(0.3, -0.2, 0.4));
+            let c0 = i * n_cameras / n_points;
+            for c in c0..(c0 + 6).min(n_cameras) {
+                let (a, b) = Toy::slopes(c);
+                let noise = Vector2::new(
+                    (7.1 * (i * 31 + c) as f64).sin(),
+                    (3.3 * (i * 17 + c) as f64).cos(),
+                ) * 0.05;
+                obs.push(Observation {
+                    camera: c,
+                    point: i,
+                    observed: Vector2::new(truth.x + a * truth.z, truth.y + b * truth.z) + noise,
+                    sigma_scale: 1.0,
+                });
+            }
+        }
+        let state = BundleState {
+            cameras: vec![Vector2::zeros(); n_cameras],
+            global: SVector::zeros(),
+            points,
+        };
+        (state, obs)
+    }
+
+    #[test]
+    fn a_shared_block_declared_local_solves_the_same_in_a_smaller_profile() {
+        let (state, obs) = problem(40, 60);
+        let opts = SolverOptions {
+            point_covariance: true,
+            ..SolverOptions::default()
+        };
+        let mut results = Vec::new();
+        for local in [false, true] {
+            let model = Toy {
+                groups: K,
+                n_cameras: 40,
+                local,
+            };
+            let (solver, _) = Solver::new(&model, &state, &obs, &opts).unwrap();
+            let stored = solver.st.order.matrix().stored();
+            let mut s = state.clone();
+            let summary = solve(&model, &mut s, &obs, &opts).unwrap();
+            results.push((stored, s, summary));
+        }
+        let ((dense, a, sa), (local, b, sb)) = (&results[0], &results[1]);
+        // The local model's shared rows sit among their group's cameras.
+        println!("stored entries: every coordinate declared {dense}, local {local}");
+        assert!(*local < dense - 2 * 2 * 40, "{local} vs {dense}");
+        assert!((sa.final_cost - sb.final_cost).abs() < 1e-9 * sa.final_cost.max(1.0));
+        for (p, q) in a.points.iter().zip(&b.points) {
+            assert!((p - q).norm() < 1e-9);
+        }
+        assert!((a.global - b.global).norm() < 1e-9);
+        let (ca, cb) = (
+            sa.point_covariances.as_ref().unwrap(),
+            sb.point_covariances.as_ref().unwrap(),
+        );
+        assert!(ca.iter().filter(|c| c.is_some()).count() > 50);
+        for (p, q) in ca.iter().zip(cb) {
+            match (p, q) {
+                (Some(p), Some(q)) => assert!((p - q).norm() < 1e-9),
+                (p, q) => assert_eq!(p.is_some(), q.is_some()),
+            }
+        }
+        assert!(sa.final_cost < 0.1 * sa.initial_cost);
+    }
 }

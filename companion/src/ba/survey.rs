@@ -505,6 +505,23 @@ impl BundleModel<CAMERA_DIM, GLOBAL_DIM> for SurveyModel {
         Some(Prior { residual, jacobian })
     }
 
+    fn global_support(&self, index: usize) -> [bool; GLOBAL_DIM] {
+        let mut support = [false; GLOBAL_DIM];
+        support[..FIRST_KNOT_DIM].fill(true);
+        if let Some((k, _)) = self.bias_weights(index) {
+            support[FIRST_KNOT_DIM + 3 * k..FIRST_KNOT_DIM + 3 * (k + 2)].fill(true);
+        }
+        support
+    }
+
+    /// The boresight's 3×3 block; the Gauss–Markov steps couple each knot with its neighbours only.
+    fn global_prior_couples(&self, a: usize, b: usize) -> bool {
+        if a < FIRST_KNOT_DIM || b < FIRST_KNOT_DIM {
+            return a < 3 && b < 3;
+        }
+        ((a - FIRST_KNOT_DIM) / 3).abs_diff((b - FIRST_KNOT_DIM) / 3) <= 1
+    }
+
     fn global_free(&self) -> [bool; GLOBAL_DIM] {
         let b = self.refine_boresight;
         let c = self.refine_calibration;
