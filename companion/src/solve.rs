@@ -186,7 +186,8 @@ pub struct SolveConfig {
     /// Ignore detections flagged as in the image border.
     pub drop_border: bool,
     /// Ignore detections whose mask reaches the frame's edge (the frame cuts the spacer, so the centroid of the
-    /// part in view is not its centre: 1–12 px off on paper seed 4, median 4.7 px, against 0.2–0.3 px whole).
+    /// part in view is not its centre: 1–12 px off on paper seed 4, median 5.3 px, against 0.2–0.3 px whole;
+    /// docs/accuracy.md, session 28).
     pub drop_frame_cut: bool,
     /// Ignore detections without the onboard's conductor-support flag (a spacer sits on a conductor).
     pub require_conductor_support: bool,

@@ -221,7 +221,12 @@ proptest! {
         let detection = Detection::from_domain(&Vector2::new(u, v), score, 100, DETECTION_FLAG_BORDER).unwrap();
         prop_assert!((detection.centroid_px() - Vector2::new(u, v)).amax() <= 1.0 / 32.0 + 1e-12);
         prop_assert!((detection.score() - score).abs() <= 0.5 / 255.0 + 1e-12);
-        prop_assert!(detection.is_border() && !detection.has_conductor_support());
+        prop_assert!(detection.is_border() && !detection.has_conductor_support() && !detection.is_frame_cut());
+        let cut = Detection::from_domain(&Vector2::new(u, v), score, 100, DETECTION_FLAG_FRAME_CUT).unwrap();
+        let Packet::Keyframe(back) = round_trip(&Packet::Keyframe(Keyframe::new(1, 2, None, &[cut]).unwrap())) else {
+            panic!("wrong packet type")
+        };
+        prop_assert!(back.detections[0].is_frame_cut() && !back.detections[0].is_border());
     }
 }
 

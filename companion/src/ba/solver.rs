@@ -203,15 +203,18 @@ fn build_structure<const C: usize, const G: usize>(
     for i in 0..n_points {
         point_start[i + 1] += point_start[i];
     }
-    let touched = |i: usize| {
-        let mut t = [false; G];
-        for &k in &by_point[point_start[i]..point_start[i + 1]] {
-            for (t, s) in t.iter_mut().zip(&support[observations[k].camera]) {
-                *t |= *s;
+    // The shared coordinates each point's observations depend on.
+    let touched: Vec<[bool; G]> = (0..n_points)
+        .map(|i| {
+            let mut t = [false; G];
+            for &k in &by_point[point_start[i]..point_start[i + 1]] {
+                for (t, s) in t.iter_mut().zip(&support[observations[k].camera]) {
+                    *t |= *s;
+                }
             }
-        }
-        t
-    };
+            t
+        })
+        .collect();
     // The cameras each camera and each shared coordinate couple with: a camera with the cameras of its points,
     // a shared coordinate with the cameras that depend on it and, through the points, with every camera of a
     // point one of whose observations does.
@@ -233,7 +236,7 @@ fn build_structure<const C: usize, const G: usize>(
             let c = observations[k].camera;
             first_cam[c] = first_cam[c].min(min_cam);
         }
-        let t = touched(i);
+        let t = &touched[i];
         for a in (0..G).filter(|&a| t[a]) {
             lo[a] = lo[a].min(min_cam);
             hi[a] = hi[a].max(max_cam);
@@ -280,8 +283,7 @@ fn build_structure<const C: usize, const G: usize>(
         reach(a, row[lo[a] * C]);
     }
     // Shared coordinates with each other: those of one point, and where the shared block's prior couples them.
-    for i in 0..n_points {
-        let t = touched(i);
+    for t in &touched {
         if let Some(min_row) = (0..G).filter(|&a| t[a]).map(|a| row[gofs + a]).min() {
             for a in (0..G).filter(|&a| t[a]) {
                 reach(a, min_row);
