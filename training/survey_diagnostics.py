@@ -16,6 +16,11 @@ then
         default): the error by visibility and border flag (spacers the frame cuts, session 28), by the frame-cut
         flag against the true visibility (session 29), and the tilt the spacer tracks alone prefer per pass and
         over both
+    python training/survey_diagnostics.py heights target/survey/paper /tmp/r4k
+        each true spacer's height error triangulated from its stored detections with the true, the reported
+        and the adjusted (`poses.csv`) camera poses, beside the ground's estimate, its views out / back and its
+        mean range: tells an error the detections make from one the poses make (session 31: on paper seed 4
+        the true poses put every spacer within 1 cm, the adjusted ones reproduce the ground's arc)
     python training/survey_diagnostics.py centroids models/spacer-seg-fp32.onnx /tmp/r4k
         the segmenter on the rendered frames (whole frames, the onboard's decoding and filter, score >= 0.8)
         against the renderer's exact projected centres: mean du, dv (px)
@@ -504,6 +509,79 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
                   f"preferred tilt {tilt:+.1f} ± {sigma:.1f} mdeg (at {sigma_px} px)")
 
 
+def heights(out_dir: str, render_dir: Path, min_score: float = 0.8, match_px: float = 4.0) -> None:
+    """Each true spacer's height error (cm) triangulated from the survey's stored detections of it (matched as
+    `detections`) with three sets of camera poses: the true ones of the render (what the detections alone
+    make), the reported ones the ground stored (what the IMU and RTK add) and the adjusted ones of the reports'
+    `poses.csv` (what is left after the bundle adjustment), beside the ground's own estimate (`report.json`,
+    the nearest point) and the spacer's views: count out / back, mean range (m) and mean dv (detection − true
+    projected centre, px; + is down the image, i.e. the spacer looks lower)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import tie_tracks as tt
+
+    d = Path(out_dir)
+    db = sqlite3.connect(f"file:{d / 'ground.db'}?mode=ro", uri=True)
+    cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
+    keyframes = {r[0]: r[1:] for r in db.execute(
+        "SELECT capture_time_us, id, east_m, north_m, up_m, wfc_w, wfc_x, wfc_y, wfc_z FROM keyframes")}
+    dets: dict[int, list] = {}
+    for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
+        if score >= min_score and not (flags >> 2) & 1:
+            dets.setdefault(k, []).append((u, v))
+    adj = {}
+    if (d / "poses.csv").exists():
+        a = np.loadtxt(d / "poses.csv", delimiter=",", skiprows=1, ndmin=2)
+        adj = {int(r[2]): (r[3:6], quat_matrix(*r[6:10])) for r in a}
+    n_frames = db.execute("SELECT MAX(frame_id) FROM keyframes").fetchone()[0] + 1
+    obs: dict[tuple, list] = {}
+    true_enu: dict[tuple, np.ndarray] = {}
+    for fr in frames(render_dir):
+        t = fr["capture_time_us"]
+        if t not in keyframes:
+            continue
+        k, *rep = keyframes[t]
+        poses_t = {"true": (np.array(fr["camera_centre_enu"]), quat_matrix(*fr["world_from_camera_wxyz"])),
+                   "reported": (np.array(rep[:3]), quat_matrix(*rep[3:]))}
+        if t in adj:
+            poses_t["adjusted"] = adj[t]
+        for sp in fr["spacers"]:
+            c = np.array(sp["centre_px"])
+            near = [(float(np.hypot(u - c[0], v - c[1])), u, v) for u, v in dets.get(k, [])]
+            if not near or min(near)[0] > match_px:
+                continue
+            _, u, v = min(near)
+            key = (sp["span"], sp["phase"], sp["index"])
+            true_enu[key] = np.array(sp["centre_enu"])
+            obs.setdefault(key, []).append((u, v, c, sp["depth_m"], fr["frame"] < n_frames // 2, poses_t))
+    report = json.loads((d / "report.json").read_text())
+    est = np.array([q["position_enu_m"] for s in report["spans"] for q in s["result"]["points"]])
+    print("per spacer: views out/back, mean range m, mean dv px; height error cm with true / reported / adjusted "
+          "poses, the ground's estimate; true poses with the true centres (the model check)")
+    print("span idx  out back  range     dv    true  reported  adjusted  ground   exact")
+    for key in sorted(obs):
+        o = obs[key]
+        if len(o) < 2:
+            continue
+        uv = np.array([[[u, v] for u, v, *_ in o]])
+        exact = np.array([[c for _, _, c, *_ in o]])
+        row = []
+        for name in ("true", "reported", "adjusted"):
+            if not all(name in p for *_, p in o):
+                row.append(np.nan)
+                continue
+            cs, rs = [p[name][0] for *_, p in o], [p[name][1] for *_, p in o]
+            row.append((tt.triangulate(cam, cs, rs, uv)[0][2] - true_enu[key][2]) * 100)
+        cs, rs = [p["true"][0] for *_, p in o], [p["true"][1] for *_, p in o]
+        check = (tt.triangulate(cam, cs, rs, exact)[0][2] - true_enu[key][2]) * 100
+        g = est[np.argmin(((est[:, :2] - true_enu[key][:2]) ** 2).sum(1))] if len(est) else None
+        ground = (g[2] - true_enu[key][2]) * 100 if g is not None and np.hypot(*(g[:2] - true_enu[key][:2])) < 5 else np.nan
+        n_out = sum(1 for *_, out, _ in o if out)
+        dv = np.mean([v - c[1] for _, v, c, *_ in o])
+        rng = np.mean([r for *_, r, _, _ in o])
+        print(f"{key[0]:4d} {key[2]:3d}  {n_out:3d} {len(o) - n_out:4d}  {rng:5.1f}  {dv:+5.2f}  {row[0]:+6.1f}  "
+              f"{row[1]:+8.1f}  {row[2]:+8.1f}  {ground:+6.1f}  {check:+6.2f}")
+
+
 def ties(source: str, render_dir: Path, camera_json: Path | None = None, sigma_px: float = 0.55,
          gate_px: float = 1.0) -> None:
     """`source`: a survey's output folder (its stored `Ties` packets and camera) or a CSV of
@@ -555,8 +633,8 @@ if __name__ == "__main__":
         ties(sys.argv[2], Path(sys.argv[3]), Path(sys.argv[4]))
     elif len(sys.argv) == 5 and sys.argv[1] == "detections":
         detections(sys.argv[2], Path(sys.argv[3]), match_px=float(sys.argv[4]))
-    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties", "detections"):
-        {"poses": poses, "centroids": centroids, "ties": ties, "detections": detections}[sys.argv[1]](
+    elif len(sys.argv) == 4 and sys.argv[1] in ("poses", "centroids", "ties", "detections", "heights"):
+        {"poses": poses, "centroids": centroids, "ties": ties, "detections": detections, "heights": heights}[sys.argv[1]](
             sys.argv[2], Path(sys.argv[3]))
     else:
         sys.exit(__doc__)

@@ -17,7 +17,7 @@ pub mod solver;
 pub mod survey;
 
 pub use loss::RobustLoss;
-pub use model::{BundleModel, Linearization, Observation};
+pub use model::{BundleModel, GlobalPrior, Linearization, Observation};
 pub use solver::{
     BundleState, SolverOptions, SolverSummary, TerminationReason, prior_responses, solve,
 };

@@ -1,6 +1,6 @@
 //! The interface between the solver and a camera model.
 
-use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector2, Vector3};
 
 /// One image measurement of a point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,6 +36,17 @@ pub struct Prior<const N: usize> {
     pub residual: SVector<f64, N>,
     /// ∂residual/∂tangent.
     pub jacobian: SMatrix<f64, N, N>,
+}
+
+/// A whitened prior on the shared block: `residual` (any number of rows) and its Jacobian with respect to the
+/// block's tangent (rows × G). Sized at run time and kept on the heap: a survey's shared block grows with its
+/// attitude-bias knots (3 per knot), and a G × G matrix of a few hundred dimensions does not belong on a stack.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalPrior {
+    /// Whitened residual.
+    pub residual: DVector<f64>,
+    /// ∂residual/∂tangent, `residual.len()` × G.
+    pub jacobian: DMatrix<f64>,
 }
 
 /// A camera model for the bundle adjuster: `C` tangent dimensions per camera, `G` for the block shared by every
@@ -83,7 +94,7 @@ pub trait BundleModel<const C: usize, const G: usize> {
     }
 
     /// Prior on the global block, if any.
-    fn global_prior(&self, _global: &Self::Global) -> Option<Prior<G>> {
+    fn global_prior(&self, _global: &Self::Global) -> Option<GlobalPrior> {
         None
     }
 

@@ -20,12 +20,12 @@
 
 use std::time::Instant;
 
-use nalgebra::{DMatrix, Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{DMatrix, Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 use super::BaError;
 use super::cholesky::ProfileMatrix;
 use super::loss::RobustLoss;
-use super::model::{BundleModel, Linearization, Observation};
+use super::model::{BundleModel, Observation};
 
 /// Cameras, shared block and points being adjusted.
 #[derive(Debug, Clone, PartialEq)]
@@ -323,25 +323,23 @@ fn add_block<const R: usize, const K: usize>(
     }
 }
 
-/// The columns of an observation's shared-block Jacobian that are not zero, in order: the first `n` of the
-/// array. A survey's shared block holds 3 dimensions per attitude-bias knot, and one observation touches the two
-/// knots around its keyframe only, so the products with the shared block run over these.
-#[inline]
-fn active_columns<const G: usize>(d: &SMatrix<f64, 2, G>) -> ([usize; G], usize) {
-    let mut idx = [0usize; G];
-    let mut n = 0;
-    for a in 0..G {
-        if d[(0, a)] != 0.0 || d[(1, a)] != 0.0 {
-            idx[n] = a;
-            n += 1;
-        }
-    }
-    (idx, n)
+/// One observation's whitened, reweighted linearisation as the solver keeps it: the shared-block Jacobian
+/// only by its columns that are not zero (`Linearized::global`, a range of its arena). A survey's shared block
+/// holds 3 dimensions per attitude-bias knot and one observation touches the two knots around its keyframe
+/// (and the boresight), so a dense 2 × G row per observation would be almost all zeros: at 64 knots, 3 KB of
+/// them for each of some 50 000 observations.
+struct Lin<const C: usize> {
+    d_camera: SMatrix<f64, 2, C>,
+    d_point: SMatrix<f64, 2, 3>,
+    /// This observation's entries of `Linearized::global_columns`.
+    global: std::ops::Range<usize>,
 }
 
 /// Whitened, reweighted linearisation of every kept observation.
-struct Linearized<const C: usize, const G: usize> {
-    lin: Vec<Option<Linearization<C, G>>>,
+struct Linearized<const C: usize> {
+    lin: Vec<Option<Lin<C>>>,
+    /// Every observation's shared-block Jacobian columns that are not zero: (coordinate, ∂r/∂coordinate).
+    global_columns: Vec<(usize, Vector2<f64>)>,
     grad_c: Vec<f64>,
     grad_p: Vec<Vector3<f64>>,
     /// Undamped diagonal of U (camera side) and of every V block.
@@ -349,9 +347,18 @@ struct Linearized<const C: usize, const G: usize> {
     diag_p: Vec<Vector3<f64>>,
     /// U blocks and priors: reduced-system base before damping and Schur terms.
     u_diag_blocks: Vec<SMatrix<f64, C, C>>,
-    u_gc_blocks: Vec<SMatrix<f64, G, C>>,
-    u_gg: SMatrix<f64, G, G>,
+    /// Per camera, its shared-block × camera block: (coordinate, row of C) for the coordinates it depends on.
+    u_gc_blocks: Vec<Vec<(usize, SVector<f64, C>)>>,
+    /// G × G, on the heap.
+    u_gg: DMatrix<f64>,
     v_blocks: Vec<Matrix3<f64>>,
+}
+
+impl<const C: usize> Linearized<C> {
+    /// Observation `l`'s nonzero shared-block columns.
+    fn global_of(&self, l: &Lin<C>) -> &[(usize, Vector2<f64>)] {
+        &self.global_columns[l.global.clone()]
+    }
 }
 
 struct Solver<'a, const C: usize, const G: usize, M: BundleModel<C, G>> {
@@ -477,17 +484,25 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
         total.is_finite().then_some(total)
     }
 
-    fn linearize(&self, s: &BundleState<M::Camera, M::Global>) -> Linearized<C, G> {
+    fn linearize(&self, s: &BundleState<M::Camera, M::Global>) -> Linearized<C> {
         let n = self.dim();
         let mut lz = Linearized {
-            lin: vec![None; self.obs.len()],
+            lin: (0..self.obs.len()).map(|_| None).collect(),
+            global_columns: Vec::new(),
             grad_c: vec![0.0; n],
             grad_p: vec![Vector3::zeros(); self.n_points],
             diag_c: vec![0.0; n],
             diag_p: vec![Vector3::zeros(); self.n_points],
             u_diag_blocks: vec![SMatrix::zeros(); self.n_cameras],
-            u_gc_blocks: vec![SMatrix::zeros(); self.n_cameras],
-            u_gg: SMatrix::zeros(),
+            u_gc_blocks: (0..self.n_cameras)
+                .map(|c| {
+                    (0..G)
+                        .filter(|&a| self.st.support[c][a])
+                        .map(|a| (a, SVector::zeros()))
+                        .collect()
+                })
+                .collect(),
+            u_gg: DMatrix::zeros(G, G),
             v_blocks: vec![Matrix3::zeros(); self.n_points],
         };
         let gofs = self.n_cameras * C;
@@ -503,41 +518,40 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             l.residual *= sw;
             l.d_camera *= sw;
             l.d_point *= sw;
-            l.d_global *= sw;
             if self.model.camera_fixed(o.camera) {
                 l.d_camera.fill(0.0);
             }
-            // Fixed coordinates, and those the camera does not depend on (zero by the model's contract; kept
-            // at zero so nothing falls outside the profile).
-            for (g, on) in self.st.support[o.camera].iter().enumerate() {
-                if !on {
-                    l.d_global.column_mut(g).fill(0.0);
+            let c = o.camera;
+            // The shared coordinates this camera depends on, free and not zero here (the others are zero by
+            // the model's contract or held fixed; left out so nothing falls outside the profile).
+            let start = lz.global_columns.len();
+            for (a, blk) in lz.u_gc_blocks[c].iter_mut() {
+                let dg = l.d_global.column(*a) * sw;
+                if dg[0] == 0.0 && dg[1] == 0.0 {
+                    continue;
+                }
+                *blk += l.d_camera.transpose() * dg;
+                lz.grad_c[gofs + *a] += dg.dot(&l.residual);
+                lz.global_columns.push((*a, dg));
+            }
+            let active = &lz.global_columns[start..];
+            for (a, da) in active {
+                for (b, db) in active {
+                    lz.u_gg[(*a, *b)] += da.dot(db);
                 }
             }
-            let c = o.camera;
             lz.u_diag_blocks[c] += l.d_camera.transpose() * l.d_camera;
             let gc = l.d_camera.transpose() * l.residual;
             for a in 0..C {
                 lz.grad_c[c * C + a] += gc[a];
             }
-            if G > 0 {
-                let (idx, n_active) = active_columns(&l.d_global);
-                let active = &idx[..n_active];
-                let dg = &l.d_global;
-                for &a in active {
-                    for b in 0..C {
-                        lz.u_gc_blocks[c][(a, b)] +=
-                            dg[(0, a)] * l.d_camera[(0, b)] + dg[(1, a)] * l.d_camera[(1, b)];
-                    }
-                    for &b in active {
-                        lz.u_gg[(a, b)] += dg[(0, a)] * dg[(0, b)] + dg[(1, a)] * dg[(1, b)];
-                    }
-                    lz.grad_c[gofs + a] += dg[(0, a)] * l.residual[0] + dg[(1, a)] * l.residual[1];
-                }
-            }
             lz.v_blocks[o.point] += l.d_point.transpose() * l.d_point;
             lz.grad_p[o.point] += l.d_point.transpose() * l.residual;
-            lz.lin[k] = Some(l);
+            lz.lin[k] = Some(Lin {
+                d_camera: l.d_camera,
+                d_point: l.d_point,
+                global: start..lz.global_columns.len(),
+            });
         }
         for (c, cam) in s.cameras.iter().enumerate() {
             if self.model.camera_fixed(c) {
@@ -563,8 +577,8 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                     p.jacobian.column_mut(g).fill(0.0);
                 }
             }
-            lz.u_gg += p.jacobian.transpose() * p.jacobian;
-            let g = p.jacobian.transpose() * p.residual;
+            lz.u_gg += p.jacobian.tr_mul(&p.jacobian);
+            let g = p.jacobian.tr_mul(&p.residual);
             for a in 0..G {
                 lz.grad_c[gofs + a] += g[a];
             }
@@ -590,7 +604,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
     /// Assemble and factor the reduced camera system with damping `lambda`. Returns the point inverses.
     fn reduce(
         &self,
-        lz: &Linearized<C, G>,
+        lz: &Linearized<C>,
         lambda: f64,
         s_mat: &mut ProfileMatrix,
         rhs: &mut [f64],
@@ -613,14 +627,14 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             let base = ord.row[c * C];
             add_block(s_mat, base, base, &u, true);
             // The shared-block rows this camera's observations touch (the others are zero here).
-            for (a, _) in self.st.support[c].iter().enumerate().filter(|(_, on)| **on) {
+            for (a, blk) in &lz.u_gc_blocks[c] {
                 for b in 0..C {
-                    ord.add(s_mat, gofs + a, c * C + b, lz.u_gc_blocks[c][(a, b)]);
+                    ord.add(s_mat, gofs + a, c * C + b, blk[b]);
                 }
             }
         }
         if G > 0 {
-            let mut u = lz.u_gg;
+            let mut u = lz.u_gg.clone();
             for a in 0..G {
                 if self.free_global[a] {
                     u[(a, a)] += lambda * self.clamp(lz.diag_c[gofs + a]);
@@ -657,21 +671,19 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
             let gp = lz.grad_p[i];
             ws.clear();
             let mut wg = SMatrix::<f64, G, 3>::zeros();
-            // The shared-block rows this point touches (`active_columns` of its observations).
+            // The shared-block rows this point touches (the nonzero columns of its observations).
+            // G × 3 on the stack: 5 KB at 64 knots.
             let mut touched = [false; G];
             for &k in obs {
                 let Some(l) = &lz.lin[k] else { continue };
                 let w = l.d_camera.transpose() * l.d_point;
                 let y = w * vinv;
                 ws.push((self.obs[k].camera, w, y));
-                if G > 0 {
-                    let (idx, n_active) = active_columns(&l.d_global);
-                    for &a in &idx[..n_active] {
-                        touched[a] = true;
-                        for b in 0..3 {
-                            wg[(a, b)] += l.d_global[(0, a)] * l.d_point[(0, b)]
-                                + l.d_global[(1, a)] * l.d_point[(1, b)];
-                        }
+                for (a, dg) in lz.global_of(l) {
+                    touched[*a] = true;
+                    let row = dg.transpose() * l.d_point;
+                    for b in 0..3 {
+                        wg[(*a, b)] += row[b];
                     }
                 }
             }
@@ -728,7 +740,7 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
     /// without a usable block.
     fn back_substitute(
         &self,
-        lz: &Linearized<C, G>,
+        lz: &Linearized<C>,
         v_inv: &[Option<Matrix3<f64>>],
         dc: &[f64],
         with_gradient: bool,
@@ -748,7 +760,11 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                     let c = self.obs[k].camera;
                     let dcj = SVector::<f64, C>::from_fn(|a, _| dc[c * C + a]);
                     // Wᵀ δc = J_pᵀ J_c δc
-                    b -= l.d_point.transpose() * (l.d_camera * dcj + l.d_global * dg);
+                    let mut jd = l.d_camera * dcj;
+                    for (a, da) in lz.global_of(l) {
+                        jd += da * dg[*a];
+                    }
+                    b -= l.d_point.transpose() * jd;
                 }
                 Some(vinv * b)
             })
@@ -829,9 +845,8 @@ impl<'a, const C: usize, const G: usize, M: BundleModel<C, G>> Solver<'a, C, G, 
                         .entry(ord.row[c * C + a])
                         .or_insert_with(Vector3::zeros) += bc.row(a).transpose();
                 }
-                let (idx, n_active) = active_columns(&l.d_global);
-                for &a in &idx[..n_active] {
-                    let bg = (l.d_global.column(a).transpose() * l.d_point * vinv).transpose();
+                for (a, da) in lz.global_of(l) {
+                    let bg = (da.transpose() * l.d_point * vinv).transpose();
                     *dense
                         .entry(ord.row[gofs + a])
                         .or_insert_with(Vector3::zeros) += bg;
@@ -1050,8 +1065,8 @@ pub fn solve<const C: usize, const G: usize, M: BundleModel<C, G>>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ba::model::Prior;
-    use nalgebra::{Vector2, Vector3};
+    use crate::ba::model::{GlobalPrior, Linearization, Prior};
+    use nalgebra::{DVector, Vector2, Vector3};
 
     /// A linear toy: camera c sees point X at `(X.x + a_c X.z + t_c.x + o_k.x, X.y + b_c X.z + t_c.y + o_k.y)`,
     /// with a per-camera offset `t_c` and one of `K` shared offsets `o_k` (k = the camera's group in time),
@@ -1131,10 +1146,10 @@ mod tests {
             })
         }
 
-        fn global_prior(&self, global: &Self::Global) -> Option<Prior<{ 2 * K }>> {
-            Some(Prior {
-                residual: *global,
-                jacobian: SMatrix::identity(),
+        fn global_prior(&self, global: &Self::Global) -> Option<GlobalPrior> {
+            Some(GlobalPrior {
+                residual: DVector::from_column_slice(global.as_slice()),
+                jacobian: DMatrix::identity(2 * K, 2 * K),
             })
         }
 

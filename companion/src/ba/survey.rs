@@ -27,11 +27,12 @@
 //! by the tilt times the sum of their viewing distances — about 6 cm per 0.05° at 13 m above the line.
 
 use nalgebra::{
-    Matrix2, Matrix3, Rotation3, SMatrix, SVector, Unit, UnitQuaternion, Vector2, Vector3,
+    DMatrix, DVector, Matrix2, Matrix3, Rotation3, SMatrix, SVector, Unit, UnitQuaternion, Vector2,
+    Vector3,
 };
 use sagscope_protocol::camera::CameraModel;
 
-use super::model::{BundleModel, Linearization, Observation, Prior};
+use super::model::{BundleModel, GlobalPrior, Linearization, Observation, Prior};
 
 /// A keyframe pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,8 +71,10 @@ impl Chord {
     }
 }
 
-/// Largest number of attitude-bias knots (the model spreads them wider on a longer survey).
-pub const MAX_BIAS_KNOTS: usize = 16;
+/// Largest number of attitude-bias knots (the model spreads them wider on a longer survey): the paper survey
+/// (26 min) at 30 s needs 53. The solver keeps the shared block's products on the heap and each observation's
+/// Jacobian by the columns it touches, so an unused knot costs little (docs/accuracy.md, session 32).
+pub const MAX_BIAS_KNOTS: usize = 64;
 
 /// Index of the first bias knot in the shared block's tangent.
 const FIRST_KNOT_DIM: usize = 6;
@@ -465,11 +468,11 @@ impl BundleModel<CAMERA_DIM, GLOBAL_DIM> for SurveyModel {
         Some(Prior { residual, jacobian })
     }
 
-    fn global_prior(&self, g: &SurveyGlobal) -> Option<Prior<GLOBAL_DIM>> {
+    fn global_prior(&self, g: &SurveyGlobal) -> Option<GlobalPrior> {
         let phi = g.boresight.scaled_axis();
         let jr_inv = Matrix3::identity() + 0.5 * skew(&phi);
-        let mut residual = SVector::<f64, GLOBAL_DIM>::zeros();
-        let mut jacobian = SMatrix::<f64, GLOBAL_DIM, GLOBAL_DIM>::zeros();
+        let mut residual = DVector::<f64>::zeros(GLOBAL_DIM);
+        let mut jacobian = DMatrix::<f64>::zeros(GLOBAL_DIM, GLOBAL_DIM);
         for a in 0..3 {
             residual[a] = phi[a] / self.sigma_boresight_rad;
             for b in 0..3 {
@@ -502,7 +505,7 @@ impl BundleModel<CAMERA_DIM, GLOBAL_DIM> for SurveyModel {
                 }
             }
         }
-        Some(Prior { residual, jacobian })
+        Some(GlobalPrior { residual, jacobian })
     }
 
     fn global_support(&self, index: usize) -> [bool; GLOBAL_DIM] {
@@ -700,9 +703,14 @@ mod tests {
         assert_eq!(b.weights(-5.0), (0, 0.0));
         assert_eq!(b.weights(500.0), (1, 1.0));
         // A long survey spreads its knots.
-        let long = BiasKnots::covering(0.0, 3000.0, 60.0, 0.002, 120.0).unwrap();
+        let long =
+            BiasKnots::covering(0.0, 200.0 * (MAX_BIAS_KNOTS - 1) as f64, 60.0, 0.002, 120.0)
+                .unwrap();
         assert_eq!(long.n_knots, MAX_BIAS_KNOTS);
         assert!((long.knot_s - 200.0).abs() < 1e-9);
+        // Below the cap the spacing asked for stands.
+        let paper = BiasKnots::covering(0.0, 1560.0, 30.0, 0.002, 120.0).unwrap();
+        assert_eq!((paper.n_knots, paper.knot_s), (53, 30.0));
         assert!(BiasKnots::covering(0.0, 100.0, 0.0, 0.002, 120.0).is_none());
         assert!(BiasKnots::covering(0.0, f64::NAN, 60.0, 0.002, 120.0).is_none());
         g.bias_knots_rad[0] = Vector3::new(0.001, 0.0, -0.002);
@@ -726,7 +734,7 @@ mod tests {
             let rm = m.global_prior(&m.global_plus(&g, &d)).unwrap().residual;
             let fd = (rp - rm) / (2.0 * h);
             assert!(
-                (fd - p.jacobian.column(a)).norm() < 1e-6 * (1.0 + fd.norm()),
+                (&fd - p.jacobian.column(a)).norm() < 1e-6 * (1.0 + fd.norm()),
                 "bias {a}"
             );
         }

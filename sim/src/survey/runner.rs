@@ -127,9 +127,10 @@ fn free_udp_port() -> Result<u16> {
 /// spacing, the jitter dropped every third frame of the paper flight: 1045 keyframes of 1584 frames).
 pub const KEYFRAME_BASELINE_SHARE: f64 = 0.8;
 
-/// Spacing of the attitude-bias knots the ground estimates when the onboard sends tie points (docs/accuracy.md,
-/// session 24: paper seeds 1–5 replayed with tie points at 1 px, knots 60 s: four of five within ±0.5 %).
-pub const TIE_POINT_BIAS_KNOT_S: f64 = 60.0;
+/// Spacing of the attitude-bias knots the ground estimates when the onboard sends tie points (docs/accuracy.md:
+/// session 24 chose 60 s, four of five paper seeds within ±0.5 %; sessions 30 and 32 measured 30 s, a quarter
+/// of the IMU bias's 120-s correlation time, at 10–60 s on the recordings: the gain stops at 30 s).
+pub const TIE_POINT_BIAS_KNOT_S: f64 = 30.0;
 
 /// The ground settings the survey gives the ground: the survey preset (why each one:
 /// `sagscope_companion::config::SURVEY_GROUND_TOML`) and, when the scenario's IMU has a slowly varying attitude
