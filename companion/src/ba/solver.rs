@@ -324,7 +324,7 @@ fn add_block<const R: usize, const K: usize>(
 }
 
 /// One observation's whitened, reweighted linearisation as the solver keeps it: the shared-block Jacobian
-/// only by its columns that are not zero (`Linearized::global`, a range of its arena). A survey's shared block
+/// only by its columns that are not zero (`global`, a range of `Linearized::global_columns`). A survey's shared block
 /// holds 3 dimensions per attitude-bias knot and one observation touches the two knots around its keyframe
 /// (and the boresight), so a dense 2 × G row per observation would be almost all zeros: at 64 knots, 3 KB of
 /// them for each of some 50 000 observations.
