@@ -443,6 +443,22 @@ def _preferred_tilt(residuals, tracks, sigma_px: float) -> tuple[float, float]:
     return -c1 / (2 * c2), 1 / np.sqrt(c2)
 
 
+def _stored_detections(db, min_score: float) -> dict[int, list]:
+    """The survey's stored spacer detections of score ≥ `min_score`, by keyframe id: (u, v, flags)."""
+    dets: dict[int, list] = {}
+    for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
+        if score >= min_score:
+            dets.setdefault(k, []).append((u, v, flags))
+    return dets
+
+
+def _nearest_detection(dets: list, centre, match_px: float):
+    """The detection of `dets` ((u, v, flags) each) nearest the true centre, as (distance, u, v, flags); `None`
+    when none lies within `match_px`."""
+    near = [(float(np.hypot(u - centre[0], v - centre[1])), u, v, fl) for u, v, fl in dets]
+    return min(near) if near and min(near)[0] <= match_px else None
+
+
 def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: float = 4.0,
                sigma_px: float = 0.55) -> None:
     """The survey's stored spacer detections against the renderer's true projected centres (every rendered
@@ -452,10 +468,7 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
     db = sqlite3.connect(f"file:{Path(path) / 'ground.db'}?mode=ro", uri=True)
     cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
     keyframe = {t: k for k, t in db.execute("SELECT id, capture_time_us FROM keyframes")}
-    dets: dict[int, list] = {}
-    for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
-        if score >= min_score:
-            dets.setdefault(k, []).append((u, v, flags))
+    dets = _stored_detections(db, min_score)
     rendered = list(frames(render_dir))
     true = _true_poses(rendered)
     # The flight's frames (the render may hold a part of them): the first half flies out.
@@ -466,11 +479,10 @@ def detections(path: str, render_dir: Path, min_score: float = 0.8, match_px: fl
         if t not in keyframe:
             continue
         for sp in fr["spacers"]:
-            c = np.array(sp["centre_px"])
-            near = [(float(np.hypot(u - c[0], v - c[1])), u, v, fl) for u, v, fl in dets.get(keyframe[t], [])]
-            if not near or min(near)[0] > match_px:
+            hit = _nearest_detection(dets.get(keyframe[t], []), sp["centre_px"], match_px)
+            if hit is None:
                 continue
-            d, u, v, fl = min(near)
+            d, u, v, fl = hit
             rows.append((sp["visibility"], d, fl & 1, (fl >> 2) & 1))
             key = (sp["span"], sp["phase"], sp["index"], fr["frame"] < n_frames // 2)
             tracks.setdefault(key, []).append((t, u, v, sp["visibility"]))
@@ -524,10 +536,8 @@ def heights(out_dir: str, render_dir: Path, min_score: float = 0.8, match_px: fl
     cam = json.loads(db.execute("SELECT header_json FROM sessions").fetchone()[0])["camera"]
     keyframes = {r[0]: r[1:] for r in db.execute(
         "SELECT capture_time_us, id, east_m, north_m, up_m, wfc_w, wfc_x, wfc_y, wfc_z FROM keyframes")}
-    dets: dict[int, list] = {}
-    for k, u, v, score, flags in db.execute("SELECT keyframe_id, u_px, v_px, score, flags FROM detections"):
-        if score >= min_score and not (flags >> 2) & 1:
-            dets.setdefault(k, []).append((u, v))
+    # Frame-cut detections left out, as the ground does.
+    dets = {k: [d for d in ds if not (d[2] >> 2) & 1] for k, ds in _stored_detections(db, min_score).items()}
     adj = {}
     if (d / "poses.csv").exists():
         a = np.loadtxt(d / "poses.csv", delimiter=",", skiprows=1, ndmin=2)
@@ -546,10 +556,10 @@ def heights(out_dir: str, render_dir: Path, min_score: float = 0.8, match_px: fl
             poses_t["adjusted"] = adj[t]
         for sp in fr["spacers"]:
             c = np.array(sp["centre_px"])
-            near = [(float(np.hypot(u - c[0], v - c[1])), u, v) for u, v in dets.get(k, [])]
-            if not near or min(near)[0] > match_px:
+            hit = _nearest_detection(dets.get(k, []), c, match_px)
+            if hit is None:
                 continue
-            _, u, v = min(near)
+            _, u, v, _ = hit
             key = (sp["span"], sp["phase"], sp["index"])
             true_enu[key] = np.array(sp["centre_enu"])
             obs.setdefault(key, []).append((u, v, c, sp["depth_m"], fr["frame"] < n_frames // 2, poses_t))
