@@ -7,6 +7,7 @@ mod geometry_scene;
 
 use geometry_scene::{SceneParams, generate};
 use nalgebra::{Vector2, Vector3};
+use sagscope_companion::ba::survey::MAX_BIAS_KNOTS;
 use sagscope_companion::config::{GroundSettings, SURVEY_GROUND_TOML, SolveSettings};
 use sagscope_companion::geometry::Pose;
 use sagscope_companion::ledger::LedgerEnu;
@@ -769,6 +770,36 @@ fn a_wandering_bias_under_white_attitude_noise() {
             "{what} {rms} vs {biased}: the bias is held now; update the doc"
         );
     }
+}
+
+/// The bias knots at their cap ([`MAX_BIAS_KNOTS`]: knots 2 s apart over the scene's ≈ 230 s) solve on a test
+/// thread's 2 MB stack (session 30's fixed-size shared block overflowed it at 64 knots) and hold the bias as
+/// the 30-s knots do: the quiet-IMU scene of `a_wandering_bias_under_white_attitude_noise`.
+#[test]
+fn bias_knots_at_their_cap_solve_and_hold_the_bias() {
+    let scene = wandering_bias_scene(0.05, 0.5, None);
+    let (none, _) = solve_rms_up(&scene, false);
+    let (knots30, _) = solve_rms_up(&scene, true);
+    let cfg = SolveConfig {
+        attitude_bias_knot_s: 2.0,
+        sigma_attitude_bias_deg: 0.5,
+        attitude_bias_tau_s: 120.0,
+        ..survey_solve().to_config()
+    };
+    let span_s = scene.input.keyframes.last().unwrap().capture_time_us as f64 * 1e-6;
+    assert!(
+        span_s / 2.0 > MAX_BIAS_KNOTS as f64,
+        "{span_s} s: the cap is not reached"
+    );
+    let capped = rms_up(&solve_survey(&scene.input, &cfg).unwrap(), &scene);
+    println!(
+        "RMS dU: no knots {none:.4} m, 30 s {knots30:.4} m, {MAX_BIAS_KNOTS} knots {capped:.4} m"
+    );
+    assert!(capped < 0.6 * none, "{capped} vs {none}");
+    assert!(
+        (capped - knots30).abs() < 0.3 * knots30,
+        "{capped} vs {knots30}"
+    );
 }
 
 /// What the wind swing does to the spacers (the harsh scenario's 3 ± 4° about the chord, 7 s period; truth in
